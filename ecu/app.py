@@ -19,7 +19,7 @@ import math
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TextIO
 
@@ -82,6 +82,13 @@ class CycleStats:
     planner_failures: int = 0
     planner_late: int = 0
     cycles: int = 0
+    stage_s: dict[str, float] = field(default_factory=dict)
+    """Last cycle's compute time per stage (keys :data:`CYCLE_STAGES`), seconds."""
+
+
+CYCLE_STAGES = ("rx", "tactical", "planning", "control", "tx")
+"""The stages of one cycle, in data-flow order: receive/decode/supervise, tactical layer and
+ACC, planning hand-off (submit a request, pick up the newest plan), MPC and monitor, transmit."""
 
 
 class EcuApp:
@@ -405,6 +412,7 @@ class EcuApp:
     # ------------------------------------------------------------------ one cycle
     def cycle(self, now_s: float, step_echo: int, t_start: float) -> None:
         self._step_echo = step_echo & 0xFF
+        stage = self.stats.stage_s
         if not self.lockstep:
             self.rx.drain(now_s)
         st = self.vehicle_state()
@@ -418,6 +426,9 @@ class EcuApp:
         ctrl = sup.state
         out: ControlOutput | None = None
         decision = self._decision
+        t_mark = self.timer()
+        stage["rx"] = t_mark - t_start
+        stage["tactical"] = stage["planning"] = stage["control"] = 0.0
         if st is not None and st.is_finite():
             pose = self.road_pose(st)
             self._road_pose = pose
@@ -440,7 +451,11 @@ class EcuApp:
             if decision.event:
                 self._on_tactical_event(decision, pose, st)
             self._acc_step(st, pose[0], decision)
+            t_now = self.timer()
+            stage["tactical"], t_mark = t_now - t_mark, t_now
             self._plan_step(now_s, st, pose, decision, objects, ctrl)
+            t_now = self.timer()
+            stage["planning"], t_mark = t_now - t_mark, t_now
             engaged = ctrl in (
                 ControllerState.ACTIVE,
                 ControllerState.DEGRADED,
@@ -460,6 +475,8 @@ class EcuApp:
                 # the vehicle so that engaging does not start from a cold solve (~15 ms);
                 # nothing it computes is sent
                 self.controller.step(st, self.plan)
+            t_now = self.timer()
+            stage["control"], t_mark = t_now - t_mark, t_now
         else:
             self._engaged = False
         compute = self.timer() - t_start
@@ -484,7 +501,9 @@ class EcuApp:
             planner_failed=self.plan is not None and self.plan.fallback,
         )
         self._transmit(now_s, ctrl, sup.fault, decision, out)
-        self.stats.compute_s = self.timer() - t_start
+        t_now = self.timer()
+        stage["tx"] = t_now - t_mark
+        self.stats.compute_s = t_now - t_start
         self.stats.qp_solve_s = out.qp_solve_time_s if out is not None else 0.0
         self.stats.cycles += 1
         if ctrl != self._last_state or sup.fault != self._last_fault:
