@@ -20,7 +20,11 @@ steps, so they were left out.
 
 The model is LTI, so the QP's Hessian is constant: the QP builder of :mod:`ecu.mpc` is set up
 once and only q, l, u change per cycle (no refactorisation). Should the QP not be solved, a
-documented fallback law ``a = clip(-k_d dd + k_v dv)`` is returned and flagged.
+documented fallback law ``a = clip(-k_d dd + k_v dv)`` is returned and flagged. The solve has
+a fixed iteration budget (``osqp.max_iter``, deterministic, unlike a time limit): with active
+bounds OSQP needs up to ~500 iterations (~6 ms) here, so the budget's last iterate is used when
+its primal residual is small (``osqp.accept_max_iter_residual``) and clamped into the bounds;
+the warm start carries the convergence on to the next cycle.
 
 ``d_0`` (``standstill_gap_m``) is a deviation: with the paper's ``d_des = L_v + v tau_d``
 two vehicles of length L_v would stop bumper to bumper.
@@ -53,6 +57,17 @@ class AccOutput:
     fallback: bool
 
 
+@dataclass
+class _HeadwayModel:
+    """Condensed prediction and QP for one time headway (the Hessian depends on it)."""
+
+    tau: float
+    phi: np.ndarray
+    sens: np.ndarray
+    dist: np.ndarray
+    qp: CondensedMpcQp
+
+
 class AccMpc:
     """Following-mode MPC (module docstring)."""
 
@@ -63,50 +78,73 @@ class AccMpc:
         self.np_ = npred = c.prediction_horizon
         self.nc = c.control_horizon
         self.length_m = float(vehicle_length_m)
-        self._build_prediction(c.time_headway_s)
         # host speed v_{i+1} = v0 + Ts sum_{j<=i} a_j  (rows i = 0..np-1)
         self._cum = ts * np.tril(np.ones((npred, npred)))
-        self.qp = CondensedMpcQp(
-            n_inputs=1,
-            n_outputs=2,
-            prediction_horizon=npred,
-            control_horizon=self.nc,
-            input_scale=np.array([1.0]),
-            input_min=np.array([c.accel_min_mps2]),
-            input_max=np.array([c.accel_max_mps2]),
-            increment_min=np.array([c.jerk_min_mps3 * ts]),
-            increment_max=np.array([c.jerk_max_mps3 * ts]),
-            output_weight=np.array([c.headway_error_weight, c.relative_speed_weight]),
-            input_weight=np.array([c.accel_weight]),
-            increment_weight=np.array([c.jerk_weight]),
-            settings=c.osqp,
-        )
+        self._models: dict[float, _HeadwayModel] = {}
+        self._model = self._model_for(c.time_headway_s)
         self.accel_prev = 0.0
 
-    def _build_prediction(self, tau: float) -> None:
+    @property
+    def qp(self) -> CondensedMpcQp:
+        """The QP of the current time headway."""
+        return self._model.qp
+
+    def _model_for(self, tau: float) -> _HeadwayModel:
+        """The prediction and QP of headway ``tau``, built on first use and kept: the tactical
+        layer switches between its headways (follow / prepare to overtake), and each switch
+        would otherwise refactorise the QP (~2-4 ms)."""
+        key = float(tau)
+        model = self._models.get(key)
+        if model is None:
+            c = self.cfg
+            phi, sens, dist = self._build_prediction(key)
+            qp = CondensedMpcQp(
+                n_inputs=1,
+                n_outputs=2,
+                prediction_horizon=self.np_,
+                control_horizon=self.nc,
+                input_scale=np.array([1.0]),
+                input_min=np.array([c.accel_min_mps2]),
+                input_max=np.array([c.accel_max_mps2]),
+                increment_min=np.array([c.jerk_min_mps3 * self.ts]),
+                increment_max=np.array([c.jerk_max_mps3 * self.ts]),
+                output_weight=np.array([c.headway_error_weight, c.relative_speed_weight]),
+                input_weight=np.array([c.accel_weight]),
+                increment_weight=np.array([c.jerk_weight]),
+                settings=c.osqp,
+            )
+            model = self._models[key] = _HeadwayModel(key, phi, sens, dist, qp)
+        return model
+
+    def prepare(self, headways_s: tuple[float, ...]) -> None:
+        """Build and factorise the QPs of these headways now (start-up, not in a cycle)."""
+        for tau in headways_s:
+            m = self._model_for(tau)
+            zeros = np.zeros(2 * self.np_)
+            m.qp.solve(m.sens, zeros, zeros, np.zeros(1), update_hessian=False)
+            m.qp.reset()
+
+    def _build_prediction(self, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Condensed LTI prediction ``x_{i+1} = Ad^{i+1} x0 + sum_j Ad^{i-j} (Bd a_j + Ed ap_j)``
-        (vectorised over i, j); rebuilt when the time headway is changed."""
+        (vectorised over i, j) for time headway ``tau``: (phi, sensitivity, disturbance)."""
         ts, npred = self.ts, self.np_
-        self._tau = float(tau)
-        self.ad = np.array([[1.0, -ts], [0.0, 1.0]])
-        self.bd = np.array([tau * ts + 0.5 * ts * ts, -ts])
-        self.ed = np.array([-0.5 * ts * ts, ts])
+        ad = np.array([[1.0, -ts], [0.0, 1.0]])
+        bd = np.array([tau * ts + 0.5 * ts * ts, -ts])
+        ed = np.array([-0.5 * ts * ts, ts])
         powers = np.empty((npred + 1, 2, 2))
         powers[0] = np.eye(2)
         for i in range(1, npred + 1):
-            powers[i] = self.ad @ powers[i - 1]
-        self._phi = powers[1:]  # (np, 2, 2)
+            powers[i] = ad @ powers[i - 1]
         lag = np.arange(npred)[:, None] - np.arange(npred)[None, :]
         causal = (lag >= 0)[:, None, :]
         pw = powers[np.clip(lag, 0, npred)]  # (np, np, 2, 2)
-        gam = np.einsum("ijab,b->iaj", pw, self.bd) * causal
-        dist = np.einsum("ijab,b->iaj", pw, self.ed) * causal
-        self._sens = gam.reshape(2 * npred, npred)
-        self._dist = dist.reshape(2 * npred, npred)
-        self._first = True  # the Hessian must be refreshed
+        gam = np.einsum("ijab,b->iaj", pw, bd) * causal
+        dist = np.einsum("ijab,b->iaj", pw, ed) * causal
+        return powers[1:], gam.reshape(2 * npred, npred), dist.reshape(2 * npred, npred)
 
     def reset(self, accel_mps2: float = 0.0) -> None:
-        self.qp.reset()
+        for m in self._models.values():
+            m.qp.reset()
         self.accel_prev = float(accel_mps2)
 
     def desired_distance(self, host_speed_mps: float) -> float:
@@ -125,8 +163,10 @@ class AccMpc:
         """One cycle. ``lead_distance_m`` is ``s_p - s_h`` of eq. 29 (reference point to
         reference point along the path, i.e. bumper gap + L_v for CoG-centred vehicles)."""
         c, ts, n = self.cfg, self.ts, self.np_
-        if c.time_headway_s != self._tau:  # cfg replaced by the caller (tactical headway)
-            self._build_prediction(c.time_headway_s)
+        previous = self._model
+        if c.time_headway_s != previous.tau:  # cfg replaced by the caller (tactical headway)
+            self._model = self._model_for(c.time_headway_s)
+        m = self._model
         vals = (host_speed_mps, lead_distance_m, lead_speed_mps, lead_accel_mps2)
         if not all(np.isfinite(vals)):
             raise ValueError(f"ACC inputs must be finite, got {vals}")
@@ -140,17 +180,24 @@ class AccMpc:
         t = ts * np.arange(n + 1)
         vp = np.maximum(lead_speed_mps + lead_accel_mps2 * t, 0.0)
         ap = np.diff(vp) / ts
-        affine = (self._phi @ x0).reshape(-1) + self._dist @ ap
-        u_blocks, info = self.qp.solve(
-            self._sens,
+        affine = (m.phi @ x0).reshape(-1) + m.dist @ ap
+        # on a headway switch, the other QP's solution is the warm start
+        warm = previous.qp.shifted_solution() if m is not previous else None
+        u_blocks, info = m.qp.solve(
+            m.sens,
             affine,
             np.zeros(2 * n),
             np.array([a_prev]),
-            update_hessian=self._first,
+            warm_start=warm,
+            update_hessian=False,  # LTI: P is set on the first solve only, then kept factorised
         )
-        if info.ok:
-            self._first = False
-            accel = self.qp.expand(u_blocks)[:, 0]
+        if info.usable:
+            # an accepted iterate of an exhausted iteration budget (info.inexact) may violate
+            # the bounds by up to its primal residual: clamp it into them
+            accel = np.clip(self.qp.expand(u_blocks)[:, 0], c.accel_min_mps2, c.accel_max_mps2)
+            accel[0] = np.clip(
+                accel[0], a_prev + c.jerk_min_mps3 * ts, a_prev + c.jerk_max_mps3 * ts
+            )
             fallback = False
         else:
             a_fb = np.clip(
@@ -171,7 +218,7 @@ class AccMpc:
             accel[0] = 0.0
         speed = np.concatenate(([vh], vh + self._cum @ accel))
         speed = np.clip(speed, 0.0, max(set_speed_mps, vh))
-        headway = affine + self._sens @ accel
+        headway = affine + m.sens @ accel
         self.accel_prev = float(accel[0])
         return AccOutput(
             accel_cmd_mps2=float(accel[0]),

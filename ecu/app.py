@@ -709,6 +709,7 @@ class EcuApp:
         )  # fmt: skip
         self.controller.step(st, plan)
         self.controller.reset()
+        self.acc.prepare((self.cfg.tactical.follow_headway_s, self.cfg.tactical.prepare_headway_s))
         self.acc.step(15.0, 40.0, 12.0, set_speed_mps=self.desired_speed_mps)
         self.acc.reset(accel_mps2=0.0)
 

@@ -64,6 +64,10 @@ class QpStatus(IntEnum):
             return cls.SOLVER_ERROR
 
 
+_ITERATE_STATUSES = (QpStatus.SOLVED, QpStatus.MAX_ITER_REACHED, QpStatus.SOLVED_INACCURATE)
+"""Outcomes whose iterate is a candidate solution (the last two only under the budget policy)."""
+
+
 @dataclass(frozen=True)
 class QpInfo:
     """Solver report of one QP (times are OSQP's own measurements, seconds)."""
@@ -77,9 +81,17 @@ class QpInfo:
     update_time_s: float = 0.0
     run_time_s: float = 0.0
 
+    inexact: bool = False
+    """The iteration budget ran out and the iterate was accepted (see OsqpSettings)."""
+
     @property
     def ok(self) -> bool:
         return self.status == QpStatus.SOLVED
+
+    @property
+    def usable(self) -> bool:
+        """Solved, or an accepted iterate of an exhausted iteration budget."""
+        return self.ok or self.inexact
 
 
 @dataclass(frozen=True)
@@ -212,10 +224,12 @@ class CondensedMpcQp:
             self._u.copy(),
             **settings.as_kwargs(),
         )
+        self._accept_residual = float(settings.accept_max_iter_residual)
         self._x_prev: np.ndarray | None = None
         self._y_prev: np.ndarray | None = None
         self._last: QpProblem | None = None
         self._hessian_set = False
+        self._p_last = p0
 
     @property
     def n_variables(self) -> int:
@@ -225,6 +239,14 @@ class CondensedMpcQp:
         """Forget the warm start (next solve starts cold)."""
         self._x_prev = None
         self._y_prev = None
+
+    def shifted_solution(self) -> np.ndarray | None:
+        """The last solution shifted by one step, (Nc, nu) SI; None after a reset."""
+        if self._x_prev is None:
+            return None
+        nu = self.nu
+        x = np.concatenate((self._x_prev[nu:], self._x_prev[-nu:]))
+        return (x * self._scale_tiled).reshape(self.nc, nu)
 
     def block(self, sensitivity: np.ndarray) -> np.ndarray:
         """Map a sensitivity over all Np inputs to the Nc decision blocks."""
@@ -267,14 +289,15 @@ class CondensedMpcQp:
         u_prev_s = u_prev / self.scale
         err0 = np.asarray(affine, dtype=float) - np.asarray(reference, dtype=float)
         qs = s_c * self._q_out[:, None]
-        p = 2.0 * (s_c.T @ qs) + self._p_const
+        if not update_hessian and not self._hessian_set:
+            update_hessian = True
+        # P (Np*nu)^2 products, the costliest line here: only when it is handed to the solver
+        p = 2.0 * (s_c.T @ qs) + self._p_const if update_hessian else self._p_last
         q = 2.0 * (qs.T @ err0) + self._q_prev_map @ u_prev_s
         l = self._l.copy()
         u = self._u.copy()
         l[nv : nv + nu] = self._dmin_s[:nu] + u_prev_s
         u[nv : nv + nu] = self._dmax_s[:nu] + u_prev_s
-        if not update_hessian and not self._hessian_set:
-            update_hessian = True
         self._last = QpProblem(P=p, q=q, A=self._A, l=l, u=u, scale=self._scale_tiled)
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))) or np.any(l > u):
             return np.full((self.nc, nu), np.nan), QpInfo(status=QpStatus.INVALID_PROBLEM)
@@ -282,6 +305,7 @@ class CondensedMpcQp:
             px = np.ascontiguousarray(p[self._p_rows, self._p_cols])
             self._solver.update(q=q.copy(), l=l, u=u, Px=px)
             self._hessian_set = True
+            self._p_last = p
         else:
             self._solver.update(q=q.copy(), l=l, u=u)
         if warm_start is not None:
@@ -299,8 +323,13 @@ class CondensedMpcQp:
             return np.full((self.nc, nu), np.nan), QpInfo(status=QpStatus.SOLVER_ERROR)
         status = QpStatus.from_osqp(res.info.status_val)
         x = np.array(res.x, dtype=float)
-        if status == QpStatus.SOLVED and not np.all(np.isfinite(x)):
+        if status in _ITERATE_STATUSES and not np.all(np.isfinite(x)):
             status = QpStatus.NON_FINITE_SOLUTION
+        inexact = (
+            status in _ITERATE_STATUSES[1:]
+            and self._accept_residual > 0.0
+            and float(res.info.prim_res) <= self._accept_residual
+        )
         info = QpInfo(
             status=status,
             iterations=int(res.info.iter),
@@ -310,8 +339,9 @@ class CondensedMpcQp:
             solve_time_s=float(res.info.solve_time),
             update_time_s=float(res.info.update_time),
             run_time_s=float(res.info.run_time),
+            inexact=inexact,
         )
-        if status != QpStatus.SOLVED:
+        if status != QpStatus.SOLVED and not inexact:
             self.reset()
             return np.full((self.nc, nu), np.nan), info
         self._x_prev = x
@@ -434,13 +464,25 @@ class LtvMpc:
         self.qp.reset()
 
     def _initial_guess(self, x_loc: np.ndarray, input_prev: np.ndarray):
-        """Cold start: roll the nonlinear model out with the previous input held."""
+        """Cold start: the current motion held (speeds, yaw rate and wheel speeds constant,
+        the pose integrated along the resulting arc) with the previous input held.
+
+        Any guess is a valid linearisation trajectory (eq. 46 carries its defects); this one
+        is vectorised. A step-by-step nonlinear roll-out costs ~10 ms at Np = 50 and made the
+        first solve after start-up the slowest cycle of a run."""
         npred = self.prediction_horizon
-        traj = np.empty((npred + 1, N_STATES))
-        traj[0] = x_loc
+        t = self.ts * np.arange(npred + 1)
+        traj = np.tile(np.asarray(x_loc, dtype=float), (npred + 1, 1))
+        u, v, r = x_loc[S.U], x_loc[S.V], x_loc[S.R]
+        psi = x_loc[S.PSI] + r * t
+        traj[:, S.PSI] = psi
+        # exact integral of the body-frame velocity along the arc (midpoint rule per step)
+        psi_mid = 0.5 * (psi[1:] + psi[:-1])
+        dx = (u * np.cos(psi_mid) - v * np.sin(psi_mid)) * self.ts
+        dy = (u * np.sin(psi_mid) + v * np.cos(psi_mid)) * self.ts
+        traj[1:, S.X] = x_loc[S.X] + np.cumsum(dx)
+        traj[1:, S.Y] = x_loc[S.Y] + np.cumsum(dy)
         w = np.asarray(input_prev, dtype=float)
-        for i in range(npred):
-            traj[i + 1] = discretise(traj[i], w, self.params, self.ts)[0]
         return traj, np.tile(w, (npred, 1))
 
     def linearisation_trajectory(

@@ -29,6 +29,10 @@ class OsqpSettings:
     check_termination: int = field(default=5, metadata=rng(ge=1))
     check_dualgap: bool = False
     polishing: bool = False
+    accept_max_iter_residual: float = field(default=0.0, metadata=rng(ge=0))
+    """Iteration budget policy (not an OSQP setting): when ``max_iter`` is reached, the last
+    iterate is used if its primal residual is at most this (problem units); 0 = never. With a
+    warm start the next cycle continues converging, as real-time-iteration MPC does."""
 
     def as_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for ``osqp.OSQP.setup`` (OSQP's default time limit, 1e10 s, is off)."""

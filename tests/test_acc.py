@@ -33,7 +33,7 @@ def simulate(
     """Point-mass kinematics of host and lead at the ACC's sample time."""
     ts = acc.ts
     sh, sp = 0.0, gap
-    log = {"t": [], "a": [], "vh": [], "gap": [], "vp": [], "status": []}
+    log = {"t": [], "a": [], "vh": [], "gap": [], "vp": [], "status": [], "usable": []}
     for k in range(int(round(seconds / ts))):
         t = k * ts
         ap = lead_accel(t) if vp > 0 else 0.0
@@ -48,6 +48,7 @@ def simulate(
             ("gap", sp - sh),
             ("vp", vp),
             ("status", out.qp.status),
+            ("usable", out.qp.usable and not out.fallback),
         ):
             log[key].append(val)
         # exact kinematics over the step (speeds never negative)
@@ -58,6 +59,12 @@ def simulate(
         sp += 0.5 * (vp + vp_new) * ts
         vp = vp_new
     return {k: np.array(v) for k, v in log.items()}
+
+
+def assert_solved(log) -> None:
+    """Every cycle has a QP solution; the iteration budget's accepted iterates are rare."""
+    assert np.all(log["usable"])
+    assert np.mean(log["status"] == QpStatus.SOLVED) > 0.95
 
 
 def check_bounds(log, cfg=CONFIG, ts=CONFIG.sample_time_s) -> None:
@@ -71,7 +78,7 @@ def check_bounds(log, cfg=CONFIG, ts=CONFIG.sample_time_s) -> None:
 def test_closing_on_slower_lead_converges_to_time_headway() -> None:
     acc = AccMpc(CONFIG, LENGTH)
     log = simulate(acc, vh=25.0, vp=15.0, gap=80.0, seconds=40.0)
-    assert np.all(log["status"] == QpStatus.SOLVED)
+    assert_solved(log)
     check_bounds(log)
     desired = LENGTH + CONFIG.standstill_gap_m + CONFIG.time_headway_s * 15.0
     assert log["gap"][-1] == pytest.approx(desired, abs=0.1)
@@ -100,7 +107,7 @@ def test_lead_braking_to_standstill_gives_no_collision(anticipate: bool) -> None
         lead_accel=lambda t: -3.0 if t >= 10.0 else 0.0,
         use_lead_accel=anticipate,
     )
-    assert np.all(log["status"] == QpStatus.SOLVED)
+    assert_solved(log)
     check_bounds(log)
     bumper_gap = log["gap"] - LENGTH  # CoG-to-CoG distance minus one car length
     assert np.min(bumper_gap) > 0.5  # no collision
@@ -122,7 +129,7 @@ def test_stopped_behind_stopped_lead_stays_stopped() -> None:
     acc = AccMpc(CONFIG, LENGTH)
     log = simulate(acc, vh=0.0, vp=0.0, gap=LENGTH + CONFIG.standstill_gap_m, seconds=2.0)
     assert np.all(log["vh"] == 0.0)
-    assert np.all(log["status"] == QpStatus.SOLVED)
+    assert_solved(log)
 
 
 def test_qp_failure_uses_the_fallback_law_within_bounds() -> None:
@@ -147,4 +154,36 @@ def test_changing_the_time_headway_rebuilds_the_prediction() -> None:
     log = simulate(acc, vh=20.0, vp=20.0, gap=60.0, seconds=40.0)
     assert log["gap"][-1] == pytest.approx(LENGTH + CONFIG.standstill_gap_m + 20.0, abs=0.1)
     fresh = AccMpc(dataclasses.replace(CONFIG, time_headway_s=1.0), LENGTH)
-    np.testing.assert_allclose(acc._sens, fresh._sens)
+    np.testing.assert_allclose(acc._model.sens, fresh._model.sens)
+    # switching back reuses the first headway's QP (no new factorisation)
+    first_qp = acc._models[CONFIG.time_headway_s].qp
+    acc.cfg = dataclasses.replace(acc.cfg, time_headway_s=CONFIG.time_headway_s)
+    acc.step(20.0, 50.0, 20.0)
+    assert acc.qp is first_qp and len(acc._models) == 2
+
+
+def test_prepared_headways_are_factorised_before_the_first_step() -> None:
+    acc = AccMpc(CONFIG, LENGTH)
+    acc.prepare((CONFIG.time_headway_s, 1.0))
+    assert set(acc._models) == {CONFIG.time_headway_s, 1.0}
+    assert all(m.qp._hessian_set and m.qp.shifted_solution() is None for m in acc._models.values())
+
+
+def test_an_exhausted_iteration_budget_gives_a_clamped_usable_command() -> None:
+    """max_iter reached: the iterate is used only if its primal residual is small, and the
+    command stays inside the acceleration and jerk bounds."""
+    tight = dataclasses.replace(
+        CONFIG, osqp=dataclasses.replace(CONFIG.osqp, max_iter=5, accept_max_iter_residual=1e3)
+    )
+    acc = AccMpc(tight, LENGTH)
+    out = acc.step(25.0, 20.0, 10.0)  # far too close: the bounds are active
+    assert out.qp.status in (QpStatus.MAX_ITER_REACHED, QpStatus.SOLVED_INACCURATE)
+    assert out.qp.inexact and out.qp.usable and not out.fallback
+    ts = tight.sample_time_s
+    assert tight.jerk_min_mps3 * ts - 1e-12 <= out.accel_cmd_mps2 <= tight.jerk_max_mps3 * ts
+    assert np.all(out.accel_profile_mps2 >= tight.accel_min_mps2)
+    never = dataclasses.replace(
+        tight, osqp=dataclasses.replace(tight.osqp, accept_max_iter_residual=0.0)
+    )
+    out = AccMpc(never, LENGTH).step(25.0, 20.0, 10.0)
+    assert not out.qp.usable and out.fallback

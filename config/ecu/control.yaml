@@ -116,3 +116,7 @@ acc:
     eps_rel: 1.0e-4
     adaptive_rho_interval: 25
     scaling: 0
+    # iteration budget (benchmarks/bench_acc_budget.py): at 150 iterations the accepted
+    # iterate's first command is within 0.06 m/s^2 of the exact QP solution on the T4 stream
+    max_iter: 150
+    accept_max_iter_residual: 0.05  # m/s^2 (bounds on a and on a_j - a_{j-1})
