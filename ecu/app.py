@@ -67,6 +67,8 @@ class Overrides:
 
     desired_speed_mps: float | None = None
     lateral_accel_max_mps2: float | None = None
+    lateral_jerk_max_mps3: float | None = None
+    """The output monitor's lateral jerk envelope instead of the calibration's (scenario)."""
     controller: str | None = None
     planning: bool = True
     overtaking: bool = True
@@ -138,6 +140,13 @@ class EcuApp:
             control_cfg = replace(
                 control_cfg, monitor=replace(control_cfg.monitor, lateral_accel_max_mps2=envelope)
             )
+        if self.ov.lateral_jerk_max_mps3 is not None:
+            control_cfg = replace(
+                control_cfg,
+                monitor=replace(
+                    control_cfg.monitor, lateral_jerk_max_mps3=self.ov.lateral_jerk_max_mps3
+                ),
+            )
         self.controller = Controller(control_cfg, vehicle)
         self.acc = AccMpc(control_cfg.acc, vehicle.chassis.length_m)
         self.planning_cfg = load_planning_config(config.path(config.planning_config))
@@ -201,6 +210,13 @@ class EcuApp:
         if any(n not in L for n in need):
             return None
         pose, mot, imu, ws, eps, pcm = (L[n] for n in need)
+        w_front = 0.5 * (ws["WheelSpeedFL"] + ws["WheelSpeedFR"])
+        w_rear = 0.5 * (ws["WheelSpeedRL"] + ws["WheelSpeedRR"])
+        ws_monitor = self.supervisor.monitors.get("ESP_WheelSpeeds")
+        if ws_monitor is not None and not ws_monitor.valid:
+            # invalid wheel speeds (a safe stop is running): free rolling at the body speed, not
+            # the last accepted (stale) values the MPC would fight
+            w_front = w_rear = mot["VelLong"] / self.vehicle.wheels.effective_radius_m
         return VehicleState(
             x_m=pose["PosX"],
             y_m=pose["PosY"],
@@ -208,8 +224,8 @@ class EcuApp:
             speed_long_mps=mot["VelLong"],
             speed_lat_mps=mot["VelLat"],
             yaw_rate_radps=imu["YawRate"],
-            wheel_speed_front_radps=0.5 * (ws["WheelSpeedFL"] + ws["WheelSpeedFR"]),
-            wheel_speed_rear_radps=0.5 * (ws["WheelSpeedRL"] + ws["WheelSpeedRR"]),
+            wheel_speed_front_radps=w_front,
+            wheel_speed_rear_radps=w_rear,
             steer_wheel_angle_rad=eps["SteerWheelAngle"],
             gear=int(pcm["Gear"]),
             engine_speed_rpm=pcm["EngineSpeed"] * 30.0 / math.pi,
@@ -274,7 +290,10 @@ class EcuApp:
             station_m=s,
             offset_m=L,
             speed_mps=max(st.speed_long_mps, 0.0),
-            heading_rel_rad=rel,
+            # the path starts along the host's course (yaw + sideslip), not its body axis: the
+            # sideslip of a cornering car fed as path heading made every replan start a few
+            # mrad outward, and the plans drifted to the outer edge of long bends
+            heading_rel_rad=rel + _sideslip_rad(st),
             kind=kind,
             target_lane=d.target_lane,
             lane_change=lane_change,
@@ -285,6 +304,7 @@ class EcuApp:
             lead_gap_m=(d.lead.station_m - s - 0.5 * (d.lead.length_m + self.host_length_m))
             if d.lead is not None
             else math.nan,
+            path_planning=self.ov.planning,
         )
 
     def _acc_step(self, st: VehicleState, s: float, d: TacticalDecision | None) -> None:
@@ -652,6 +672,10 @@ class EcuApp:
             slot = sched.wait_next()
             t_start = self.timer()
             now_s = slot.deadline_s - t0
+            if slot.skipped:
+                # the process did not run (stopped, starved): the inputs' freshness is judged
+                # from now on, not across the ECU's own gap (counted as a deadline miss)
+                self.supervisor.excuse_stall(slot.skipped * sched.period_s)
             self.cycle(now_s, self.rx.sync_step or 0, t_start)
             if sched.finish(slot):
                 self.stats.deadline_misses += 1
@@ -768,3 +792,10 @@ def build_app(
         planner_mode=planner_mode,
         log=log,
     )
+
+
+def _sideslip_rad(st: VehicleState) -> float:
+    """Sideslip angle of the host's velocity (0 below 1 m/s, where it is noise)."""
+    if st.speed_long_mps < 1.0:
+        return 0.0
+    return math.atan2(st.speed_lat_mps, st.speed_long_mps)

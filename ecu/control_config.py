@@ -86,6 +86,31 @@ class Linear2DofConfig:
 
 
 @dataclass(frozen=True)
+class MacadamConfig:
+    """MacAdam's optimal preview driver model (refs. 6, 7; paper §5.2 comparison, ecu.macadam).
+
+    Steering: the linear 2-DOF model's previewed lateral error over the preview time T is
+    minimised by a steering angle held over T; the driver's transport delay and first-order
+    (neuromuscular) lag act on it. Speed: the P loop of the linear MPC variant.
+    """
+
+    preview_time_s: float = field(default=1.0, metadata=rng(gt=0, le=10))
+    """T: how far ahead (in time along the reference) the driver looks."""
+    preview_points: int = field(default=1, metadata=rng(ge=1, le=200))
+    """1: single-point preview (the error at t + T); n > 1: the error at n equally spaced
+    instants of (0, T], equally weighted (MacAdam's discrete preview window)."""
+    transport_delay_s: float = field(default=0.1, metadata=rng(ge=0, le=1))
+    """Driver's dead time tau (rounded to whole control cycles)."""
+    lag_time_constant_s: float = field(default=0.1, metadata=rng(ge=0, le=2))
+    """First-order lag between the driver's decision and the steering wheel (0 = none)."""
+    speed_floor_mps: float = field(default=1.0, metadata=rng(gt=0))
+    speed_gain_per_s: float = field(default=1.0, metadata=rng(gt=0))
+    """P speed loop: commanded acceleration = gain * (u_ref - u)."""
+    accel_min_mps2: float = field(default=-3.5, metadata=rng(lt=0))
+    accel_max_mps2: float = field(default=2.0, metadata=rng(gt=0))
+
+
+@dataclass(frozen=True)
 class ReferenceConfig:
     """Reference generator: plan -> Np-step lateral position (eq. 34 frame) and speed."""
 
@@ -177,13 +202,14 @@ class AccConfig:
 class ControlConfig:
     """Everything the control layer is calibrated with."""
 
-    controller: Literal["ltv_mpc", "linear_mpc_2dof"] = "ltv_mpc"
+    controller: Literal["ltv_mpc", "linear_mpc_2dof", "macadam_preview"] = "ltv_mpc"
     sample_time_s: float = field(default=0.02, metadata=rng(gt=0, le=1))
     prediction_horizon: int = field(default=50, metadata=rng(ge=2, le=500))
     control_horizon: int = field(default=50, metadata=rng(ge=1, le=500))
     bounds: InputBounds = field(default_factory=InputBounds)
     ltv_mpc: LtvMpcConfig = field(default_factory=LtvMpcConfig)
     linear_mpc_2dof: Linear2DofConfig = field(default_factory=Linear2DofConfig)
+    macadam_preview: MacadamConfig = field(default_factory=MacadamConfig)
     osqp: OsqpSettings = field(default_factory=OsqpSettings)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
     monitor: MonitorLimits = field(default_factory=MonitorLimits)
@@ -227,6 +253,13 @@ class ControlConfig:
                     f"exceeds the output monitor's limit ({inner:g} > {outer:g})",
                     field_path=name,
                 )
+        horizon_s = self.prediction_horizon * ts
+        if self.macadam_preview.preview_time_s > horizon_s * (1 + 1e-9):
+            raise ConfigError(
+                f"exceeds the reference horizon prediction_horizon x sample_time_s = "
+                f"{horizon_s:g} s",
+                field_path="macadam_preview.preview_time_s",
+            )
         if self.fallback.max_shifted_steps > self.control_horizon - 1:
             raise ConfigError(
                 f"must be <= control_horizon - 1 = {self.control_horizon - 1}",

@@ -14,6 +14,8 @@ One QP machinery, two prediction models:
   driver frame of eq. 34 and longitudinal speed; inputs: steering-wheel angle, wheel torque.
 * :class:`Linear2DofMpc` is the comparison controller of §5.2: a linear bicycle model at
   constant speed (lateral only) in the same QP builder, plus a separate P speed loop.
+* :func:`make_controller` selects by configuration; the third §5.2 baseline, MacAdam's
+  preview driver model, lives in :mod:`ecu.macadam` (same interface, no QP).
 
 Pure numerical code: no I/O, no clock. OSQP's own timing figures are returned.
 """
@@ -573,6 +575,66 @@ def zoh_expm(m: np.ndarray, order: int = 10) -> np.ndarray:
     return out
 
 
+def bicycle_lateral_model(
+    params: ModelParameters, cf_npr: float, cr_npr: float, speed_mps: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Linear 2-DOF bicycle model at constant speed ``speed_mps`` (> 0), local frame.
+
+    States ``[v, r, psi, Y]``, input the steering-wheel angle (road-wheel angle = input / G),
+    axle cornering stiffnesses ``cf_npr``, ``cr_npr`` [N/rad], small-angle kinematics
+    ``Y' = u psi + v``. Returns (A 4x4, B 4x1).
+    """
+    p, u = params, float(speed_mps)
+    cf, cr, m, iz, a, b, g = (
+        cf_npr, cr_npr, p.mass_kg, p.yaw_inertia_kgm2, p.a_m, p.b_m, p.steering_ratio,
+    )  # fmt: skip
+    A = np.array(
+        [
+            [-(cf + cr) / (m * u), (b * cr - a * cf) / (m * u) - u, 0.0, 0.0],
+            [(b * cr - a * cf) / (iz * u), -(a * a * cf + b * b * cr) / (iz * u), 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [1.0, 0.0, u, 0.0],
+        ]
+    )
+    B = np.array([[cf / (m * g)], [a * cf / (iz * g)], [0.0], [0.0]])
+    return A, B
+
+
+@dataclass(frozen=True)
+class SpeedLoop:
+    """The baselines' P speed loop: wheel torque ``r_w (m a + F_res(u))`` for
+    ``a = K (u_ref - u)`` clipped to the acceleration limits, then to the torque bounds."""
+
+    params: ModelParameters
+    gain_per_s: float
+    accel_min_mps2: float
+    accel_max_mps2: float
+    torque_bounds_nm: tuple[float, float]
+
+    @classmethod
+    def from_config(cls, params: ModelParameters, cfg, torque_bounds_nm) -> SpeedLoop:
+        """``cfg``: a baseline's section (``speed_gain_per_s``, ``accel_min/max_mps2``)."""
+        return cls(
+            params,
+            cfg.speed_gain_per_s,
+            cfg.accel_min_mps2,
+            cfg.accel_max_mps2,
+            (float(torque_bounds_nm[0]), float(torque_bounds_nm[1])),
+        )
+
+    def torque(self, speed_mps: float, speed_ref_mps: float) -> float:
+        p = self.params
+        accel = float(
+            np.clip(
+                self.gain_per_s * (speed_ref_mps - speed_mps),
+                self.accel_min_mps2,
+                self.accel_max_mps2,
+            )
+        )
+        torque = p.wheel_radius_m * (p.mass_kg * accel + float(p.driving_resistance_n(speed_mps)))
+        return float(np.clip(torque, *self.torque_bounds_nm))
+
+
 class Linear2DofMpc:
     """Linear 2-DOF bicycle MPC at constant speed (lateral) + P speed loop (§5.2 baseline).
 
@@ -590,7 +652,9 @@ class Linear2DofMpc:
         self.control_horizon = config.control_horizon
         self.params = params
         bounds = _bounds_arrays(config)
-        self._torque_bounds = (bounds["input_min"][1], bounds["input_max"][1])
+        self.speed_loop = SpeedLoop.from_config(
+            params, self.cfg, (bounds["input_min"][1], bounds["input_max"][1])
+        )
         self.qp = CondensedMpcQp(
             n_inputs=1,
             n_outputs=1,
@@ -610,27 +674,8 @@ class Linear2DofMpc:
 
     def lateral_model(self, speed_mps: float) -> tuple[np.ndarray, np.ndarray]:
         """Continuous bicycle model (A 4x4, B 4x1) at ``speed_mps`` (floored)."""
-        p = self.params
         u = max(float(speed_mps), self.cfg.speed_floor_mps)
-        cf, cr, m, iz, a, b, g = (
-            self._cf,
-            self._cr,
-            p.mass_kg,
-            p.yaw_inertia_kgm2,
-            p.a_m,
-            p.b_m,
-            p.steering_ratio,
-        )
-        A = np.array(
-            [
-                [-(cf + cr) / (m * u), (b * cr - a * cf) / (m * u) - u, 0.0, 0.0],
-                [(b * cr - a * cf) / (iz * u), -(a * a * cf + b * b * cr) / (iz * u), 0.0, 0.0],
-                [0.0, 1.0, 0.0, 0.0],
-                [1.0, 0.0, u, 0.0],
-            ]
-        )
-        B = np.array([[cf / (m * g)], [a * cf / (iz * g)], [0.0], [0.0]])
-        return A, B
+        return bicycle_lateral_model(self.params, self._cf, self._cr, u)
 
     def step(
         self, state: np.ndarray, reference: MpcReference, input_prev: np.ndarray
@@ -654,19 +699,8 @@ class Linear2DofMpc:
         sens = sx[:, 3, :]
         steer, info = self.qp.solve(sens, free[:, 3], reference.lateral_m, input_prev[:1])
         # separate P speed loop
-        p = self.params
         u = float(state[S.U])
-        accel = np.clip(
-            self.cfg.speed_gain_per_s * (reference.speed_mps[0] - u),
-            self.cfg.accel_min_mps2,
-            self.cfg.accel_max_mps2,
-        )
-        torque = float(
-            np.clip(
-                p.wheel_radius_m * (p.mass_kg * accel + float(p.driving_resistance_n(u))),
-                *self._torque_bounds,
-            )
-        )
+        torque = self.speed_loop.torque(u, float(reference.speed_mps[0]))
         inputs = np.column_stack((steer[:, 0], np.full(self.control_horizon, torque)))
         if not info.ok:
             return MpcSolution(inputs, np.full((npred, 2), np.nan), info, npred)
@@ -681,4 +715,8 @@ def make_controller(config: ControlConfig, params: ModelParameters) -> Trajector
         return LtvMpc(config, params)
     if config.controller == "linear_mpc_2dof":
         return Linear2DofMpc(config, params)
+    if config.controller == "macadam_preview":
+        from ecu.macadam import MacadamPreviewDriver  # imports this module
+
+        return MacadamPreviewDriver(config, params)
     raise ValueError(f"unknown controller {config.controller!r}")

@@ -40,17 +40,22 @@ n or Δs:
   swing out to shed curvature it will meet after the horizon (which would also make the speed
   planner see too little curvature ahead).
 
-Bounds: the allowed lanes (and the road edges) minus half the vehicle width and a margin;
-obstacles occupying a station interval (predicted from the relative speed) raise the lower or
-lower the upper bound on the side they are on. The start is pinned: L_0 to the host's offset,
-the spline slope D_0 to its heading relative to the road (eq. 17 inverted) and, when given,
-the second derivative to the path curvature the previous plan had there (the natural condition
-otherwise), so consecutive plans join with continuous curvature. Near the start the bounds
-widen to contain the host and the lateral excursion of its heading (quintic blend back to the
-corridor), so a host outside its corridor is led back instead of making the problem
-infeasible or ill-conditioned. A problem with Dr > Dl anywhere is rejected before solving (as Apollo
-does) and answered by the defined fallback: the reference path blended smoothly from the host
-offset, flagged ``fallback`` (the speed planner then stops before the blocking obstacle).
+Bounds: the corridor is the allowed lanes (and the road edges) minus half the vehicle width
+and a margin; obstacles occupying a station interval (predicted from the relative speed) raise
+the lower or lower the upper bound on the side they are on. The corridor is a *soft*
+constraint (extension): slacks e >= 0 with L + e >= Dr, L - e <= Dl and an exact L1 penalty
+(plus a small quadratic term), so the path keeps it whenever that costs less than the penalty,
+and a tight start costs centimetres of margin instead of a curvature spike or a solve that does
+not converge. The *hard* bounds are the physical ones: the drivable road and the obstacles'
+sides, each less half the vehicle width and a smaller hard margin. The start is pinned: L_0 to
+the host's offset, the spline slope D_0 to its heading relative to the road (eq. 17 inverted)
+and, when given, the second derivative to the path curvature the previous plan had there (the
+natural condition otherwise), so consecutive plans join with continuous curvature. Near the
+start the corridor widens to contain the host (quintic blend back over the re-entry distance)
+and the hard bounds also to contain the lateral excursion of its heading, so a host outside is
+led back. A problem with Dr > Dl anywhere is rejected before solving (as Apollo does) and
+answered by the defined fallback: the reference path blended smoothly from the host offset,
+flagged ``fallback`` (the speed planner then stops before the blocking obstacle).
 
 OSQP is set up once per grid size and updated in place (Px, q, l, u), warm-started from the
 previous solution shifted to the new stations, with fixed settings for reproducibility.
@@ -73,6 +78,10 @@ __all__ = ["PathPlanner", "PathResult", "RoadObstacle", "cell_curvature", "path_
 
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
 _SOLVED_INACCURATE = int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+_SLACK_UNIT_M = 0.01
+"""Unit of the corridor slack variables (cm): their cost gradient is then O(1) like the
+other terms' (in m the penalty's 150 set the scale of OSQP's relative tolerance: the straight
+road kept its reference only to 2 mm)."""
 
 
 @dataclass(frozen=True)
@@ -138,6 +147,8 @@ class PathResult:
     solve_time_s: float = 0.0
     blocked_station_m: float = math.nan
     """First station where the corridor is closed (NaN if none)."""
+    corridor_violation_m: float = 0.0
+    """Largest excursion of the path beyond the (soft) corridor [m]."""
 
 
 def path_geometry(
@@ -176,6 +187,18 @@ def cell_curvature(road: Road, stations_m: np.ndarray) -> tuple[np.ndarray, np.n
     return k, np.gradient(k, s)
 
 
+def _shift(
+    v: np.ndarray, blocks: tuple[tuple[int, bool], ...], old_s: np.ndarray, new_s: np.ndarray
+) -> np.ndarray:
+    """Blocks of ``v`` on the grid ``old_s`` interpolated to ``new_s`` (others copied)."""
+    out, i = [], 0
+    for size, on_grid in blocks:
+        seg = v[i : i + size]
+        out.append(np.interp(new_s, old_s, seg) if on_grid else seg)
+        i += size
+    return np.concatenate(out)
+
+
 class _FixedPattern:
     """An upper-triangular CSC matrix whose sparsity never changes; values set by blocks."""
 
@@ -201,47 +224,56 @@ class _FixedPattern:
 
 
 class _PathQp:
-    """OSQP problem for one grid size N = n + 1 (set up once, then updated in place)."""
+    """OSQP problem for one grid size N = n + 1 (set up once, then updated in place).
+
+    Variables x = [L (N), D (N), m (N), tau (1), e (N)]; constraint rows, in this order:
+    hard bounds on L (N; row 0 pins L_0), M D = 3 N L (N), T m = R L (N), the two slope
+    pins, the peak-curvature epigraph (2N), the soft corridor L + e >= Dr and L - e <= Dl
+    (2N), and e >= 0 (N).
+    """
 
     def __init__(self, N: int, settings: dict) -> None:
         self.N = N
         iN = np.arange(N)
-        # P pattern: LL tridiagonal (upper), Lm and mm diagonals (entry order below)
-        # variables: L (N), D (N), m (N), tau (1: peak curvature bound, tau = Δs² t)
-        nv = 3 * N + 1
-        rows = np.concatenate((iN, iN[:-1], iN, 2 * N + iN, [3 * N]))
-        cols = np.concatenate((iN, iN[1:], 2 * N + iN, 2 * N + iN, [3 * N]))
+        nv = 4 * N + 1
+        # P pattern: LL tridiagonal (upper), Lm and mm diagonals, tau (entry order of _cost)
+        rows = np.concatenate((iN, iN[:-1], iN, 2 * N + iN, [3 * N], 3 * N + 1 + iN))
+        cols = np.concatenate((iN, iN[1:], 2 * N + iN, 2 * N + iN, [3 * N], 3 * N + 1 + iN))
         self.P = _FixedPattern((nv, nv), rows, cols)
         sysm = derivative_systems(N, 1.0)  # t-parametrised (paper's G, H): constant matrices
         eye = sp.identity(N, format="csc")
         zero = sp.csc_matrix((N, N))
+        col0 = sp.csc_matrix((N, 1))
         slopes = sp.csc_matrix(([1.0, 1.0], ([0, 1], [2 * N - 1, N])), shape=(2, nv))
         # peak rows: |m_i + κ̄_i Δs²| <= tau  ->  m_i - tau <= -κ̄Δs²,  m_i + tau >= -κ̄Δs²
-        one = np.ones((N, 1))
-        peak = sp.vstack(
-            [
-                sp.hstack([zero, zero, eye, sp.csc_matrix(-one)]),
-                sp.hstack([zero, zero, eye, sp.csc_matrix(one)]),
-            ]
-        )
-        col0 = sp.csc_matrix((N, 1))
+        one = sp.csc_matrix(np.ones((N, 1)))
         self.A = sp.vstack(
             [
-                sp.hstack([eye, zero, zero, col0]),  # Dr <= L <= Dl (L_0 pinned)
-                sp.hstack([-sysm.N1, sysm.M, zero, col0]),  # M D = 3 N L   (eq. A10)
-                sp.hstack([-sysm.R, zero, sysm.T, col0]),  # T m = R L     (eq. A12)
+                sp.hstack([eye, zero, zero, col0, zero]),  # hard: Dr_h <= L <= Dl_h
+                sp.hstack([-sysm.N1, sysm.M, zero, col0, zero]),  # M D = 3 N L   (eq. A10)
+                sp.hstack([-sysm.R, zero, sysm.T, col0, zero]),  # T m = R L     (eq. A12)
                 slopes,  # D_n (terminal heading), D_0 (start heading)
-                peak,  # peak curvature epigraph (only costs when its weight > 0)
+                sp.hstack([zero, zero, eye, -one, zero]),  # peak curvature epigraph
+                sp.hstack([zero, zero, eye, one, zero]),
+                sp.hstack([eye, zero, zero, col0, _SLACK_UNIT_M * eye]),  # soft: L + e >= Dr
+                sp.hstack([eye, zero, zero, col0, -_SLACK_UNIT_M * eye]),  # soft: L - e <= Dl
+                sp.hstack([zero, zero, zero, col0, eye]),  # e >= 0
             ],
             format="csc",
         )
         self.A.sort_indices()
-        self.n_rows = 5 * N + 2
+        # row blocks as (length, on the grid?) for shifting the warm start
+        self.row_blocks = ((N, True),) * 3 + ((2, False),) + ((N, True),) * 5
+        self.col_blocks = ((N, True),) * 3 + ((1, False), (N, True))
+        self.n_rows = 8 * N + 2
+        self.r_soft = 5 * N + 2
         self.nv = nv
         self.l = np.zeros(self.n_rows)
         self.u = np.zeros(self.n_rows)
         self.solver = osqp.OSQP()
-        init = np.concatenate((np.ones(N), np.zeros(N - 1), np.zeros(N), np.ones(N), [1.0]))
+        init = np.concatenate(
+            (np.ones(N), np.zeros(N - 1), np.zeros(N), np.ones(N), [1.0], np.ones(N))
+        )
         p0 = self.P.matrix(self.P.data(init))  # PSD placeholder with the full pattern
         self.solver.setup(p0, np.zeros(nv), self.A, self.l, self.u, **settings)
         self.prev_stations: np.ndarray | None = None
@@ -278,20 +310,57 @@ class PathPlanner:
         host_station_m: float = 0.0,
         host_speed_mps: float = 0.0,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds (Dr, Dl) for the lanes lanes[0]..lanes[1] (inclusive) and the obstacles.
+        """Corridor (Dr, Dl) for the lanes lanes[0]..lanes[1] (inclusive) and the obstacles.
 
-        An obstacle shrinks the bound on its side over the stations it is predicted to
-        occupy; its side is the side of its centre relative to the reference path there (the
-        side with more room when the reference runs through it).
+        The lane edges less half the vehicle width and ``edge_margin_m``; an obstacle shrinks
+        the bound on its side over the stations it is predicted to occupy, to its side plus
+        half the vehicle width and ``obstacle_lateral_margin_m``. Its side is the side of its
+        centre relative to the reference path there (the side with more room when the
+        reference runs through it). The QP holds this corridor as a soft constraint.
         """
+        cfg = self.config
+        return self._bounds(
+            stations_m, lanes, reference_m, obstacles, host_station_m, host_speed_mps,
+            cfg.edge_margin_m, cfg.obstacle_lateral_margin_m,
+        )  # fmt: skip
+
+    def physical_corridor(
+        self,
+        stations_m: np.ndarray,
+        reference_m: np.ndarray,
+        obstacles: tuple[RoadObstacle, ...] = (),
+        host_station_m: float = 0.0,
+        host_speed_mps: float = 0.0,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The hard bounds: the drivable road (all lanes) less half the vehicle width and
+        ``hard_edge_margin_m``, obstacles plus half the width and ``hard_obstacle_margin_m``
+        (same sides as :meth:`corridor` for the same reference)."""
+        cfg = self.config
+        all_lanes = (0, self.road.lanes.count - 1)
+        return self._bounds(
+            stations_m, all_lanes, reference_m, obstacles, host_station_m, host_speed_mps,
+            cfg.hard_edge_margin_m, cfg.hard_obstacle_margin_m,
+        )  # fmt: skip
+
+    def _bounds(
+        self,
+        stations_m: np.ndarray,
+        lanes: tuple[int, int],
+        reference_m: np.ndarray,
+        obstacles: tuple[RoadObstacle, ...],
+        host_station_m: float,
+        host_speed_mps: float,
+        edge_margin_m: float,
+        obstacle_margin_m: float,
+    ) -> tuple[np.ndarray, np.ndarray]:
         lanes_obj = self.road.lanes
         lo_lane, hi_lane = min(lanes), max(lanes)
-        half = 0.5 * self.vehicle_width_m + self.config.edge_margin_m
+        half = 0.5 * self.vehicle_width_m + edge_margin_m
         right = lanes_obj.lane_right_edge_offset_m(lo_lane) + half
         left = lanes_obj.lane_left_edge_offset_m(hi_lane) - half
         lower = np.full(stations_m.shape, right)
         upper = np.full(stations_m.shape, left)
-        margin_lat = 0.5 * self.vehicle_width_m + self.config.obstacle_lateral_margin_m
+        margin_lat = 0.5 * self.vehicle_width_m + obstacle_margin_m
         road_right = lanes_obj.right_edge_offset_m + half
         road_left = lanes_obj.left_edge_offset_m - half
         for ob in obstacles:
@@ -336,8 +405,17 @@ class PathPlanner:
         start_curvature_1pm: float | None = None,
         weights: PathWeights | None = None,
         host_speed_mps: float = 0.0,
+        hard_lower_m: np.ndarray | None = None,
+        hard_upper_m: np.ndarray | None = None,
     ) -> PathResult:
-        """Solve eq. 19 on ``stations_m`` (uniform) for the reference Ld and bounds Dr, Dl.
+        """Solve eq. 19 on ``stations_m`` (uniform) for the reference Ld and corridor Dr, Dl.
+
+        The corridor (``lower_m``, ``upper_m``: lane edges, obstacles, with their margins) is
+        soft: an exact L1 penalty ``corridor_violation_weight`` per metre of violation and
+        metre of road, so that a tight start (the host at the corridor edge, heading out, with
+        its curvature pinned) costs a few centimetres of margin instead of a curvature spike
+        or a non-converging solve. The hard bounds are the physical ones, ``hard_lower_m`` /
+        ``hard_upper_m`` (default: the drivable road, see :meth:`physical_corridor`).
 
         The path starts at offset ``start_offset_m`` with heading ``start_heading_rel_rad``
         relative to the road (spline D_0 pinned) and, if given, path curvature
@@ -357,7 +435,17 @@ class PathPlanner:
         Ld = np.broadcast_to(np.asarray(reference_m, dtype=float), (N,)).copy()
         lo = np.broadcast_to(np.asarray(lower_m, dtype=float), (N,)).copy()
         hi = np.broadcast_to(np.asarray(upper_m, dtype=float), (N,)).copy()
-        for name, arr in (("reference", Ld), ("lower", lo), ("upper", hi)):
+        road_lo, road_hi = self.physical_corridor(s, Ld)  # the drivable road
+        hard_lo = np.broadcast_to(
+            np.asarray(road_lo if hard_lower_m is None else hard_lower_m, dtype=float), (N,)
+        ).copy()
+        hard_hi = np.broadcast_to(
+            np.asarray(road_hi if hard_upper_m is None else hard_upper_m, dtype=float), (N,)
+        ).copy()
+        for name, arr in (
+            ("reference", Ld), ("lower", lo), ("upper", hi),
+            ("hard lower", hard_lo), ("hard upper", hard_hi),
+        ):  # fmt: skip
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"path {name} must be finite")
         L0 = float(start_offset_m)
@@ -375,42 +463,27 @@ class PathPlanner:
                 raise ValueError("start curvature must be finite")
             dA0 = -kr0 * L0 - k0 * dL0
             ddL0 = (kp * (A0 * A0 + dL0 * dL0) ** 1.5 + dL0 * (dA0 - dL0 * k0)) / A0 - A0 * k0
-        # re-entry: if the host is outside its corridor, or heading out of it so that even
-        # turning back with the curvature ``reentry_curvature_1pm`` would cross it, the bounds
-        # near the start widen to the furthest lateral point of that turn and blend back with
-        # a quintic smoothstep (zero slope and curvature at the start): the pinned start stays
-        # feasible and well conditioned, and a host slightly out is led back smoothly
-        ds_ = s - s[0]
-        excursion = math.copysign(
-            min(
-                dL0 * dL0 / (2.0 * self.config.reentry_curvature_1pm),
-                self.config.reentry_max_excursion_m,
-            ),
-            dL0,
-        )
-        L_far = L0 + excursion
-        d_re = max(self.config.reentry_distance_m, host_speed_mps * self.config.reentry_time_s)
-        sig = np.clip(ds_ / d_re, 0.0, 1.0)
-        blend = sig**3 * (10.0 - 15.0 * sig + 6.0 * sig * sig)
-        lo = np.minimum(lo, min(L0, L_far) + (lo - min(L0, L_far)) * blend)
-        hi = np.maximum(hi, max(L0, L_far) + (hi - max(L0, L_far)) * blend)
-        # ... but never beyond the drivable road (its edges less half the vehicle width),
-        # unless the host already is: widening must lead back, not let the plan drift out
-        half_w = 0.5 * self.vehicle_width_m
-        road_lo = self.road.lanes.right_edge_offset_m + half_w
-        road_hi = self.road.lanes.left_edge_offset_m - half_w
-        lo = np.maximum(lo, min(road_lo, L0))
-        hi = np.minimum(hi, max(road_hi, L0))
-        bad = np.flatnonzero(lo > hi + 1e-9)
+        # re-entry: the corridor widens near the start to contain the host (no more: room
+        # beyond the host fed each plan's excursion into the next one, replan after replan),
+        # the hard bounds also to contain the lateral excursion of its heading
+        lo, hi = self._reentry(s, lo, hi, L0, 0.0, host_speed_mps)
+        hard_lo, hard_hi = self._reentry(s, hard_lo, hard_hi, L0, dL0, host_speed_mps)
+        # the drivable road: widening must lead back, not let the plan drift out, unless the
+        # host already is out; and the corridor never reaches beyond the hard bounds
+        hard_lo = np.maximum(hard_lo, np.minimum(road_lo, L0))
+        hard_hi = np.minimum(hard_hi, np.maximum(road_hi, L0))
+        lo, hi = np.maximum(lo, hard_lo), np.minimum(hi, hard_hi)
+        hard_lo[0] = hard_hi[0] = L0  # the pinned start (QP row 0)
+        bad = np.flatnonzero((lo > hi + 1e-9) | (hard_lo > hard_hi + 1e-9))
         if bad.size:
             return self._fallback(s, Ld, lo, hi, L0, "bounds_infeasible", float(s[bad[0]]))
         qp = self._qps.get(N)
         if qp is None:
             qp = self._qps[N] = _PathQp(N, self._settings)
         Px, q = self._cost(qp, s, ds, Ld, weights or self.config.weights, kbar)
-        qp.l[:N], qp.u[:N] = lo, hi
+        qp.l[:N], qp.u[:N] = hard_lo, hard_hi
         qp.l[0] = qp.u[0] = L0
-        qp.l[N:], qp.u[N:] = 0.0, 0.0
+        qp.l[N : 3 * N], qp.u[N : 3 * N] = 0.0, 0.0
         m0 = ddL0 * ds * ds  # t-parametrised second derivative at the start
         qp.l[2 * N] = qp.u[2 * N] = m0  # T row 0: m_0 = m0
         qp.l[N] = qp.u[N] = -0.5 * m0  # M row 0: 2 D_0 + D_1 - 3 (L_1 - L_0) = -m_0 / 2
@@ -426,6 +499,10 @@ class PathPlanner:
         r0 = 3 * N + 2
         qp.l[r0 : r0 + N], qp.u[r0 : r0 + N] = -np.inf, -kb
         qp.l[r0 + N : r0 + 2 * N], qp.u[r0 + N : r0 + 2 * N] = -kb, np.inf
+        r1 = qp.r_soft
+        qp.l[r1 : r1 + N], qp.u[r1 : r1 + N] = lo, np.inf
+        qp.l[r1 + N : r1 + 2 * N], qp.u[r1 + N : r1 + 2 * N] = -np.inf, hi
+        qp.l[r1 + 2 * N :], qp.u[r1 + 2 * N :] = 0.0, np.inf
         qp.solver.update(Px=Px, q=q, l=qp.l, u=qp.u)
         self._warm_start(qp, s)
         res = qp.solver.solve(raise_error=False)
@@ -434,19 +511,43 @@ class PathPlanner:
         ok = status in (_SOLVED, _SOLVED_INACCURATE) and np.all(np.isfinite(x))
         if ok:
             L = x[:N]
-            viol = max(float(np.max(lo - L)), float(np.max(L - hi)), 0.0)
+            viol = max(float(np.max(hard_lo - L)), float(np.max(L - hard_hi)), 0.0)
             ok = viol < 1e-3 if status == _SOLVED else viol < 1e-4
         if not ok:
             qp.prev_stations = None
             return self._fallback(s, Ld, lo, hi, L0, f"osqp_{res.info.status}", math.nan)
         qp.prev_stations, qp.prev_x, qp.prev_y = s.copy(), x.copy(), np.asarray(res.y).copy()
-        L = np.clip(x[:N], lo, hi)
+        L = np.clip(x[:N], hard_lo, hard_hi)
         dL = x[N : 2 * N] / ds
         ddL = x[2 * N : 3 * N] / ds**2
+        outside = max(float(np.max(lo - L)), float(np.max(L - hi)), 0.0)
         return self._result(
             s, L, dL, ddL, lo, hi, Ld, solved=True, status=str(res.info.status),
             iterations=int(res.info.iter), solve_time_s=float(res.info.run_time),
+            corridor_violation_m=outside,
         )  # fmt: skip
+
+    def _reentry(
+        self, s: np.ndarray, lo: np.ndarray, hi: np.ndarray, L0: float, dL0: float, v: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds widened near the start to contain the host and its heading excursion.
+
+        If the host is outside the bounds, or heading out of them so that even turning back
+        with the curvature ``reentry_curvature_1pm`` would cross them, the bounds near the
+        start widen to the furthest lateral point of that turn and blend back with a quintic
+        smoothstep (zero slope and curvature at the start) over max(reentry_distance_m, v ·
+        reentry_time_s): a host slightly out is led back smoothly.
+        """
+        cfg = self.config
+        excursion = math.copysign(
+            min(dL0 * dL0 / (2.0 * cfg.reentry_curvature_1pm), cfg.reentry_max_excursion_m), dL0
+        )
+        L_far = L0 + excursion
+        d_re = max(cfg.reentry_distance_m, v * cfg.reentry_time_s)
+        sig = np.clip((s - s[0]) / d_re, 0.0, 1.0)
+        blend = sig**3 * (10.0 - 15.0 * sig + 6.0 * sig * sig)
+        a, b = min(L0, L_far), max(L0, L_far)
+        return np.minimum(lo, a + (lo - a) * blend), np.maximum(hi, b + (hi - b) * blend)
 
     def _cost(self, qp: _PathQp, s: np.ndarray, ds: float, Ld: np.ndarray, w: PathWeights, kbar):
         """P values (entry order of _PathQp.P) and q for eq. 19 on this road window."""
@@ -487,25 +588,21 @@ class PathPlanner:
         qm = cK * b * c
         # peak curvature (extension, λ5): H t², t >= |κ̄ + L''| at every point; tau = Δs² t
         P_tau = 2.0 * w.peak_curvature * (s[-1] - s[0]) / ds**4
-        vals = np.concatenate((diag_LL, off_LL, P_Lm, P_mm, [P_tau]))
-        return qp.P.data(vals), np.concatenate((qL, qd, qm, [0.0]))
+        u2 = _SLACK_UNIT_M * _SLACK_UNIT_M
+        P_ee = np.full(N, 2.0 * self.config.corridor_violation_quadratic_weight * ds * u2)
+        vals = np.concatenate((diag_LL, off_LL, P_Lm, P_mm, [P_tau], P_ee))
+        # soft corridor: exact L1 penalty Δs Σ e (e >= the violation at each point)
+        qe = np.full(N, self.config.corridor_violation_weight * ds * _SLACK_UNIT_M)
+        return qp.P.data(vals), np.concatenate((qL, qd, qm, [0.0], qe))
 
     def _warm_start(self, qp: _PathQp, s: np.ndarray) -> None:
+        """Previous solution (primal and dual) shifted to the new stations."""
         if qp.prev_stations is None:
             return
-        N = qp.N
-        ps = qp.prev_stations
-        x = np.concatenate(
-            [np.interp(s, ps, qp.prev_x[i * N : (i + 1) * N]) for i in range(3)]
-            + [qp.prev_x[3 * N :]]
+        qp.solver.warm_start(
+            x=_shift(qp.prev_x, qp.col_blocks, qp.prev_stations, s),
+            y=_shift(qp.prev_y, qp.row_blocks, qp.prev_stations, s),
         )
-        yp = qp.prev_y
-        y = np.concatenate(
-            [np.interp(s, ps, yp[i * N : (i + 1) * N]) for i in range(3)]
-            + [yp[3 * N : 3 * N + 2]]
-            + [np.interp(s, ps, yp[3 * N + 2 + i * N : 3 * N + 2 + (i + 1) * N]) for i in range(2)]
-        )
-        qp.solver.warm_start(x=x, y=y)
 
     def _fallback(
         self,

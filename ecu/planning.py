@@ -34,7 +34,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ecu.lane_change import LaneChangeProfile
-from ecu.path_planner import PathPlanner, PathResult, RoadObstacle
+from ecu.path_planner import PathPlanner, PathResult, RoadObstacle, path_geometry
 from ecu.plan import Plan, PlanKind
 from ecu.planning_config import PlanningConfig, load_planning_config
 from ecu.road import MapSpec, Road, load_road
@@ -103,6 +103,10 @@ class PlanningRequest:
     lead_gap_m: float = math.nan
     path_curvature_1pm: float | None = None
     """Curvature the new path must start with; None: stitched from the previous plan."""
+    path_planning: bool = True
+    """False (paper Test 2 baselines): no path QP; the plan is the raw reference (the map's
+    reference course where it applies, else the target lane's centre) and the speed plan uses
+    the road's curvature only (see :meth:`Planner.plan`)."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -126,6 +130,10 @@ class PlanningRequest:
             raise ValueError("lateral_accel_max_mps2 must be > 0")
 
 
+COURSE_APPROACH_M = 20.0
+"""Length of lane before and after a reference course included in its path QP [m]."""
+
+
 class Planner:
     """Path then speed planning for one request (synchronous)."""
 
@@ -140,8 +148,11 @@ class Planner:
             vehicle_length_m=vehicle.chassis.length_m,
         )
         self.speed = SpeedPlanner(config.speed, vehicle.gravity_mps2)
+        self.reference = road.reference_path(vehicle.chassis.width_m)
+        """The map's reference course (cone gates), if it has one."""
         self._previous: Plan | None = None
         self._previous_path_fallback = False
+        self._course_path: PathResult | None = None
 
     def reset(self) -> None:
         """Forget the previous plan (no curvature stitching on the next one)."""
@@ -187,10 +198,25 @@ class Planner:
             return None
         return float((b1p - b0p) / (2.0 * (l1p - l0p)))
 
+    def _course_applies(self, kind: PlanKind, target_lane: int, s: np.ndarray) -> bool:
+        """Whether the map's reference course is the reference Ld of this window (lane keeping
+        in the course's lane, the window meeting the course)."""
+        ref = self.reference
+        return (
+            ref is not None
+            and kind == PlanKind.LANE_KEEP
+            and target_lane == ref.lane
+            and ref.overlaps(float(s[0]), float(s[-1]))
+        )
+
     def plan(self, request: PlanningRequest) -> Plan:
         road = self.road
         s = self.path.stations(request.station_m)
         kind = PlanKind(request.kind)
+        if not request.path_planning:
+            return self._raw_plan(request, s, kind)
+        if self._course_applies(kind, int(request.target_lane), s):
+            return self._course_plan(request, s, kind)
         if kind in (PlanKind.LANE_CHANGE, PlanKind.RETURN_BACK):
             assert request.lane_change is not None
             Ld = request.lane_change.reference_offset_m(s)
@@ -218,6 +244,115 @@ class Planner:
             weights=weights,
             host_speed_mps=request.speed_mps,
         )
+        return self._finish(request, path, kind, target_lane)
+
+    def course_path(self) -> PathResult:
+        """The optimised path of the map's reference course (paper Test 2, Figure 8(a)).
+
+        One path QP (eq. 19) over the whole course plus ``COURSE_APPROACH_M`` before and after
+        it, on the planner's station spacing: Ld the original profile, corridor the gates
+        (:meth:`ecu.road.ReferencePath.gate_bounds`, with the course's margin) inside the
+        gates, the whole road between them, the course lane outside the course; hard bounds
+        the gates (the same) and the drivable road; start on the lane centre, parallel
+        to the road, with zero curvature. Computed once from the map and cached: the course is
+        a fixed feature of the map, and a plan re-made from the host every cycle would have
+        the path QP's start-region widening (re-entry, ``PathPlanner.plan``) relax the gate
+        bounds that lie within 20-40 m ahead across the host's offset.
+        """
+        if self._course_path is not None:
+            return self._course_path
+        ref = self.reference
+        if ref is None:
+            raise ValueError("the map has no reference course")
+        cfg = self.config.path
+        ds = cfg.horizon_m / cfg.n_intervals
+        s_a = ref.start_station_m - COURSE_APPROACH_M
+        n = int(math.ceil((ref.length_m + 2.0 * COURSE_APPROACH_M) / ds))
+        s = s_a + ds * np.arange(n + 1)
+        Ld = ref.offset_m(s)
+        lo_lane, hi_lane = self.path.corridor(s, (ref.lane, ref.lane), Ld)
+        lo_road, hi_road = self.path.corridor(s, (0, self.road.lanes.count - 1), Ld)
+        inside = (s >= ref.start_station_m) & (s <= ref.end_station_m)
+        g_lo, g_hi = ref.gate_bounds(s)
+        lo = np.maximum(np.where(inside, lo_road, lo_lane), g_lo)
+        hi = np.minimum(np.where(inside, hi_road, hi_lane), g_hi)
+        # the cones are physical obstacles: the gates are hard bounds too, like the road
+        p_lo, p_hi = self.path.physical_corridor(s, Ld)
+        self._course_path = self.path.plan(
+            s, Ld, lo, hi, start_offset_m=float(Ld[0]), start_heading_rel_rad=0.0,
+            start_curvature_1pm=0.0, hard_lower_m=np.maximum(p_lo, g_lo),
+            hard_upper_m=np.minimum(p_hi, g_hi),
+        )  # fmt: skip
+        return self._course_path
+
+    def _course_plan(self, request: PlanningRequest, s: np.ndarray, kind: PlanKind) -> Plan:
+        """Lane keeping through the course with path planning: the cached course path
+        (:meth:`course_path`), continued along the lane centre before and after it on the same
+        station grid, from one interval behind the host to at least the planning window."""
+        cp = self.course_path()
+        ref = self.reference
+        assert ref is not None
+        st = cp.stations_m
+        ds = float(st[1] - st[0])
+        k0 = int(math.floor((request.station_m - st[0]) / ds)) - 1
+        k1 = int(math.ceil((float(s[-1]) - st[0]) / ds))
+        k = np.arange(k0, k1 + 1)
+        stations = st[0] + ds * k
+        on = (k >= 0) & (k < st.size)
+        idx = np.clip(k, 0, st.size - 1)
+        centre = float(self.road.lane_centre_offset_m(ref.lane))
+        L = np.where(on, cp.offset_m[idx], centre)
+        dL = np.where(on, cp.slope[idx], 0.0)
+        ddL = np.where(on, cp.offset_curvature_1pm[idx], 0.0)
+        xw, yw, th, curv, arc = path_geometry(self.road, stations, L, dL, ddL)
+        lo = np.where(on, cp.lower_m[idx], -np.inf)
+        hi = np.where(on, cp.upper_m[idx], np.inf)
+        path = replace(
+            cp, stations_m=stations, offset_m=L, slope=dL, offset_curvature_1pm=ddL, x_m=xw,
+            y_m=yw, heading_rad=th, curvature_1pm=curv, arc_length_m=arc, lower_m=lo, upper_m=hi,
+            reference_m=ref.offset_m(stations), solve_time_s=0.0,
+        )  # fmt: skip
+        return self._finish(request, path, kind, ref.lane)
+
+    def _raw_plan(self, request: PlanningRequest, s: np.ndarray, kind: PlanKind) -> Plan:
+        """No path planning: the raw reference as the plan (Test 2 baselines).
+
+        The offsets are the reference itself: the map's course profile (vertices inserted
+        into the grid, so the polyline is exact) where it applies, else the target lane's
+        centre (a lane change's Table-1 profile while changing lanes). The speed plan sees
+        the road's own curvature, not the corners of the raw profile (which would call for a
+        stop at every vertex): the baselines run at the set speed, as in the paper.
+        """
+        target_lane = int(request.target_lane)
+        ref = self.reference
+        if self._course_applies(kind, target_lane, s):
+            assert ref is not None
+            vs = ref.vertex_station_m
+            s = np.union1d(s, vs[(vs > s[0]) & (vs < s[-1])])
+            L = ref.offset_m(s)
+        elif kind in (PlanKind.LANE_CHANGE, PlanKind.RETURN_BACK):
+            assert request.lane_change is not None
+            L = request.lane_change.reference_offset_m(s)
+            target_lane = request.lane_change.target_lane
+        else:
+            L = np.full(s.shape, float(self.road.lane_centre_offset_m(target_lane)))
+        dL = np.gradient(L, s)
+        ddL = np.gradient(dL, s)  # the raw profile's corners show as curvature spikes
+        xw, yw, th, curv, arc = path_geometry(self.road, s, L, dL, ddL)
+        inf = np.full(s.shape, np.inf)
+        path = PathResult(
+            stations_m=s, offset_m=L, slope=dL, offset_curvature_1pm=ddL,
+            x_m=xw, y_m=yw, heading_rad=th, curvature_1pm=curv, arc_length_m=arc,
+            lower_m=-inf, upper_m=inf, reference_m=L, solved=True, fallback=False, status="raw",
+        )  # fmt: skip
+        speed_path = replace(path, curvature_1pm=np.asarray(self.road.curvature(s), dtype=float))
+        plan = self._finish(request, speed_path, kind, target_lane)
+        return replace(plan, curvature_1pm=curv)
+
+    def _finish(
+        self, request: PlanningRequest, path: PathResult, kind: PlanKind, target_lane: int
+    ) -> Plan:
+        """The speed plan on ``path`` and the Plan of both (kept for stitching)."""
         speed = self._speed(request, path, kind)
         plan = Plan(
             stamp_s=request.stamp_s,
@@ -245,6 +380,14 @@ class Planner:
         cap = np.full(s.shape, float(request.speed_cap_mps))
         if kind == PlanKind.STOP:
             cap[:] = 0.0
+        elif request.speed_mps > request.speed_cap_mps:
+            # a set-speed cap below the host speed (DEGRADED's cautious speed, a lower
+            # scenario maximum) is reached with comfort braking, not within the first metre
+            # (which would be an infeasible start and an emergency-braking plan)
+            v0 = request.speed_mps
+            travelled = path.arc_length_m - path.arc_length_m[0]
+            ramp_b = v0 * v0 - 2.0 * self.config.speed.decel_max_mps2 * travelled
+            cap = np.maximum(cap, np.sqrt(np.maximum(ramp_b, 0.0)))
         if math.isfinite(path.blocked_station_m):
             # corridor closed by an obstacle: do not reach it faster than it moves
             stop_at = path.blocked_station_m - self.config.speed.obstacle_standoff_m

@@ -51,6 +51,20 @@ class PathConfig:
         default=0.2, metadata=rng(ge=0, le=2, doc="kept from lane/road edges beyond half width")
     )
     obstacle_lateral_margin_m: float = field(default=0.5, metadata=rng(ge=0, le=5))
+    corridor_violation_weight: float = field(
+        default=100.0,
+        metadata=rng(gt=0, doc="exact L1 penalty of the soft corridor [1/m^2]: cost per m of "
+                     "violation per m of road"),
+    )  # fmt: skip
+    corridor_violation_quadratic_weight: float = field(
+        default=1000.0, metadata=rng(ge=0, doc="quadratic term of the corridor slack [1/m^3]")
+    )
+    hard_edge_margin_m: float = field(
+        default=0.0, metadata=rng(ge=0, le=2, doc="hard bound: kept from the road edges")
+    )
+    hard_obstacle_margin_m: float = field(
+        default=0.1, metadata=rng(ge=0, le=5, doc="hard bound: kept from obstacle sides")
+    )
     obstacle_longitudinal_margin_m: float = field(default=5.0, metadata=rng(ge=0, le=100))
     reentry_distance_m: float = field(
         default=20.0, metadata=rng(gt=0, doc="bounds widen to the start offset over this")
@@ -77,6 +91,14 @@ class PathConfig:
         default=30.0, metadata=rng(ge=1, doc="λ1 multiplier reached at the horizon end")
     )
     osqp: OsqpSettings = field(default_factory=OsqpSettings)
+
+    def validate(self) -> None:
+        if self.hard_edge_margin_m > self.edge_margin_m:
+            raise ConfigError("must be <= edge_margin_m", field_path="hard_edge_margin_m")
+        if self.hard_obstacle_margin_m > self.obstacle_lateral_margin_m:
+            raise ConfigError(
+                "must be <= obstacle_lateral_margin_m", field_path="hard_obstacle_margin_m"
+            )
 
 
 @dataclass(frozen=True)

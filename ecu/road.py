@@ -27,6 +27,15 @@ uses this one representation, so the round trip ``to_road(to_world(s, L))`` is e
 precision. Stations before 0 or after ``length_m`` lie on straight extensions of the end
 tangents (curvature 0), so callers near the ends never receive NaN.
 
+Reference path (optional ``reference_path`` section, schema :class:`ReferencePathSpec`): a
+course laid out on the road as a chain of sections from ``start_station_m``, each either a cone
+gate (``offset_m`` of its centre from the centre of ``lane``, and its width as
+``vehicle_width_factor`` x vehicle width + ``extra_width_m``, the ISO 3888-1 way) or a free
+transition between gates. The *original profile* is piecewise linear through the gate centres:
+constant along each gate, a straight ramp across each transition, held beyond the ends
+(:class:`ReferencePath`, resolved for a vehicle width). Paper Test 2 smooths it into a path
+(Ld with the gate corridors as bounds, eq. 19) or tracks it raw.
+
 Conventions: SI units, heading in rad measured from the world x axis and continuous along s
 (not wrapped), curvature positive for a left turn, lateral offset L positive to the LEFT of the
 reference line, lane 0 = rightmost lane. The reference line is the centre line of the road
@@ -48,9 +57,14 @@ from scipy.spatial import cKDTree
 from ecu.config import ConfigError, from_mapping, load_dataclass, rng
 
 __all__ = [
+    "CourseSectionSpec",
+    "Gate",
+    "GateSpec",
     "Lanes",
     "LaneSpec",
     "MapSpec",
+    "ReferencePath",
+    "ReferencePathSpec",
     "Road",
     "SegmentInfo",
     "SegmentSpec",
@@ -70,6 +84,10 @@ _GL_WEIGHTS = (
     np.array([0.3478548451374538, 0.6521451548625461, 0.6521451548625461, 0.3478548451374538]) / 2.0
 )
 _N1, _N2, _N3, _N4 = _GL_NODES.tolist()
+# Longest segment a map may give [m], and most sampling intervals of a whole road (1000 km at
+# 0.5 m): a map beyond these is a typing error, and must not exhaust the memory.
+MAX_SEGMENT_LENGTH_M = 100_000.0
+_MAX_INTERVALS = 2_000_000
 _W1, _W2 = float(_GL_WEIGHTS[0]), float(_GL_WEIGHTS[1])
 
 
@@ -107,7 +125,7 @@ class SegmentSpec:
     """One piece of the centreline; which keys apply depends on ``type`` (module docstring)."""
 
     type: Literal["straight", "arc", "clothoid", "cubic"]
-    length_m: float | None = field(default=None, metadata=rng(gt=0))
+    length_m: float | None = field(default=None, metadata=rng(gt=0, le=MAX_SEGMENT_LENGTH_M))
     curvature_1pm: float | None = field(default=None, metadata=rng(ge=-0.5, le=0.5))
     radius_m: float | None = field(default=None, metadata=rng(ge=2.0))
     direction: Literal["left", "right"] | None = None
@@ -115,8 +133,12 @@ class SegmentSpec:
     curvature_start_1pm: float | None = field(default=None, metadata=rng(ge=-0.5, le=0.5))
     curvature_end_1pm: float | None = field(default=None, metadata=rng(ge=-0.5, le=0.5))
     coefficients: list[float] | None = None
-    x_start_m: float = 0.0
-    x_end_m: float | None = None
+    x_start_m: float = field(
+        default=0.0, metadata=rng(ge=-MAX_SEGMENT_LENGTH_M, le=MAX_SEGMENT_LENGTH_M)
+    )
+    x_end_m: float | None = field(
+        default=None, metadata=rng(ge=-MAX_SEGMENT_LENGTH_M, le=MAX_SEGMENT_LENGTH_M)
+    )
     speed_limit_mps: float | None = field(default=None, metadata=rng(gt=0, le=100))
     friction: float | None = field(default=None, metadata=rng(gt=0, le=1.5))
     label: str = ""
@@ -182,6 +204,73 @@ def _require(value: Any, name: str) -> Any:
 
 
 @dataclass(frozen=True)
+class GateSpec:
+    """Width of a cone gate: ``vehicle_width_factor`` x vehicle width + ``extra_width_m``
+    (ISO 3888-1: 1.1 b + 0.25, 1.2 b + 0.25, 1.3 b + 0.25)."""
+
+    vehicle_width_factor: float = field(metadata=rng(ge=0, le=5))
+    extra_width_m: float = field(default=0.0, metadata=rng(ge=0, le=10))
+
+    def validate(self) -> None:
+        if self.vehicle_width_factor < 1.0 and self.extra_width_m == 0.0:
+            raise ConfigError(
+                "a gate narrower than the vehicle cannot be driven through",
+                field_path="vehicle_width_factor",
+            )
+
+
+@dataclass(frozen=True)
+class CourseSectionSpec:
+    """One section of a reference course: a gate (``offset_m`` + ``gate``) or a transition."""
+
+    length_m: float = field(metadata=rng(gt=0, le=10000))
+    offset_m: float | None = field(default=None, metadata=rng(ge=-50, le=50))
+    """Gate centre relative to the centre of the course's lane [m], positive left."""
+    gate: GateSpec | None = None
+    label: str = ""
+
+    def validate(self) -> None:
+        if self.gate is not None and self.offset_m is None:
+            raise ConfigError("a gate needs the offset_m of its centre", field_path="offset_m")
+        if self.offset_m is not None and self.gate is None:
+            raise ConfigError(
+                "a section with an offset is a gate: give its width", field_path="gate"
+            )
+
+
+@dataclass(frozen=True)
+class ReferencePathSpec:
+    """A course on the road (module docstring): gates and transitions from a start station.
+
+    No ``sections`` (the default): the map has no course. (Not ``Optional``: the shared loader
+    then names the exact field of an error inside the section.)
+    """
+
+    sections: list[CourseSectionSpec] = field(default_factory=list)
+    start_station_m: float = field(default=0.0, metadata=rng(ge=0))
+    lane: int = field(default=0, metadata=rng(ge=0))
+    """Offsets of the gates are measured from this lane's centre."""
+    label: str = ""
+    gate_margin_m: float = field(default=0.0, metadata=rng(ge=0, le=1))
+    """Path planning keeps the CoG this far inside a gate beyond half the vehicle width."""
+
+    @property
+    def present(self) -> bool:
+        """Whether this describes a course (it has sections)."""
+        return bool(self.sections)
+
+    def validate(self) -> None:
+        if not self.sections:
+            return
+        for i in (0, len(self.sections) - 1):
+            if self.sections[i].gate is None:
+                raise ConfigError(
+                    "the first and the last section must be gates (the profile needs ends)",
+                    field_path=f"sections[{i}]",
+                )
+
+
+@dataclass(frozen=True)
 class MapSpec:
     """A road map file: start pose, lanes, map-wide defaults and the segment chain."""
 
@@ -193,10 +282,17 @@ class MapSpec:
     description: str = ""
     start: StartPose = field(default_factory=StartPose)
     sample_step_m: float = field(default=0.5, metadata=rng(ge=0.05, le=5.0))
+    reference_path: ReferencePathSpec = field(default_factory=ReferencePathSpec)
 
     def validate(self) -> None:
         if not self.segments:
             raise ConfigError("a road needs at least one segment", field_path="segments")
+        ref = self.reference_path
+        if ref.present and ref.lane >= self.lanes.count:
+            raise ConfigError(
+                f"lane {ref.lane} outside 0..{self.lanes.count - 1}",
+                field_path="reference_path.lane",
+            )
 
 
 # --------------------------------------------------------------------------------------------
@@ -304,7 +400,28 @@ class Road:
         self.spec = spec
         self.name = spec.name
         self.lanes = Lanes(spec.lanes.count, spec.lanes.width_m)
-        self._build(spec)
+        self._segment_index = 0
+        try:
+            self._build(spec)
+        except ConfigError as exc:  # a segment that cannot be built: name it
+            where = f"segments[{self._segment_index}]"
+            path = f"{where}.{exc.field_path}" if exc.field_path else where
+            msg = str(exc).removeprefix(f"{exc.field_path}: " if exc.field_path else "")
+            raise ConfigError(msg, field_path=path) from None
+        ref = spec.reference_path
+        if ref.present:
+            end = ref.start_station_m + sum(sec.length_m for sec in ref.sections)
+            if end > self.length_m + 1e-9:
+                raise ConfigError(
+                    f"the course ends at s = {end:g} m, beyond the road's {self.length_m:g} m",
+                    field_path="reference_path.sections",
+                )
+
+    def reference_path(self, vehicle_width_m: float) -> ReferencePath | None:
+        """The map's reference course resolved for a vehicle width (None if it has none)."""
+        if not self.spec.reference_path.present:
+            return None
+        return ReferencePath(self.spec.reference_path, self.lanes, vehicle_width_m)
 
     # ---- construction --------------------------------------------------------------------
     @classmethod
@@ -347,7 +464,9 @@ class Road:
         kappa_prev = 0.0
         # pose at the current segment start, needed to place a cubic's frame
         x_cur, y_cur, th_cur = x0, y0, th0
+        n_total = 0
         for i, seg in enumerate(spec.segments):
+            self._segment_index = i
             frame = (0.0, 0.0, 0.0)
             if seg.type == "straight":
                 k_nodes, length = _const_curvature(seg.length_m, 0.0, spec.sample_step_m)
@@ -374,6 +493,12 @@ class Road:
                 fy = y_cur - (math.sin(fth) * xs + math.cos(fth) * ys)
                 frame = (fx, fy, fth)
             n = k_nodes.size - 1
+            n_total += n
+            if n_total > _MAX_INTERVALS:
+                raise ConfigError(
+                    f"the road needs more than {_MAX_INTERVALS} sampling intervals up to here: "
+                    "too long for its sample_step_m"
+                )
             h = np.full(n, length / n)
             h_all.append(h)
             k0_all.append(k_nodes[:-1])
@@ -716,7 +841,13 @@ class Road:
 # --------------------------------------------------------------------------------------------
 def _n_intervals(length: float, kappa_max: float, step: float) -> int:
     h = step if kappa_max == 0 else min(step, _MAX_TURN_PER_INTERVAL_RAD / kappa_max)
-    return max(1, math.ceil(length / h - 1e-9))
+    n = length / h
+    if not n <= _MAX_INTERVALS:  # also NaN
+        raise ConfigError(
+            f"{length:g} m needs {n:.3g} sampling intervals (at most {_MAX_INTERVALS}): "
+            "too long for sample_step_m and its curvature"
+        )
+    return max(1, math.ceil(n - 1e-9))
 
 
 def _const_curvature(length: float, kappa: float, step: float) -> tuple[np.ndarray, float]:
@@ -750,7 +881,8 @@ def _cubic_nodes(seg: SegmentSpec, step: float):
         return 2 * c2 + 6 * c3 * x
 
     def speed(x):
-        return np.sqrt(1.0 + dp(x) ** 2)
+        with np.errstate(over="ignore", invalid="ignore"):  # absurd coefficients: checked below
+            return np.sqrt(1.0 + dp(x) ** 2)
 
     # cumulative arc length at breakpoints (composite 8-point Gauss-Legendre, 1 m panels)
     gx, gw = np.polynomial.legendre.leggauss(8)
@@ -769,7 +901,10 @@ def _cubic_nodes(seg: SegmentSpec, step: float):
         j = np.clip(np.searchsorted(xp, x, side="right") - 1, 0, n_panels - 1)
         return s_bp[j] + panel_integral(xp[j], x)
 
-    kappa_max = float(np.max(np.abs(ddp(xp)) / speed(xp) ** 3))
+    with np.errstate(over="ignore", invalid="ignore"):
+        kappa_max = float(np.max(np.abs(ddp(xp)) / speed(xp) ** 3))
+    if not (math.isfinite(total) and math.isfinite(kappa_max)):
+        raise ConfigError("the cubic's slope or curvature is not finite over x_start_m..x_end_m")
     n = _n_intervals(total, kappa_max, step)
     s_target = np.linspace(0.0, total, n + 1)
     x = np.interp(s_target, s_bp, xp)
@@ -828,10 +963,118 @@ def _finite_array(v: Any, name: str) -> np.ndarray:
     return a
 
 
+# --------------------------------------------------------------------------------------------
+# Reference course (cone gates)
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Gate:
+    """A resolved cone gate: station range, centre offset from the road reference line and
+    width between the cone lines [m]."""
+
+    index: int
+    s_start_m: float
+    s_end_m: float
+    centre_offset_m: float
+    width_m: float
+    label: str = ""
+
+    @property
+    def left_m(self) -> float:
+        return self.centre_offset_m + 0.5 * self.width_m
+
+    @property
+    def right_m(self) -> float:
+        return self.centre_offset_m - 0.5 * self.width_m
+
+
+class ReferencePath:
+    """A reference course resolved for one vehicle width (module docstring).
+
+    ``offset_m(s)`` is the original profile: piecewise linear through the gate centres
+    (constant along a gate, a straight ramp across a transition, held beyond the ends).
+    """
+
+    def __init__(self, spec: ReferencePathSpec, lanes: Lanes, vehicle_width_m: float) -> None:
+        if not (math.isfinite(vehicle_width_m) and vehicle_width_m > 0):
+            raise ValueError(f"vehicle width must be > 0, got {vehicle_width_m!r}")
+        self.spec = spec
+        self.lane = spec.lane
+        self.label = spec.label
+        self.vehicle_width_m = float(vehicle_width_m)
+        self.gate_margin_m = spec.gate_margin_m
+        base = float(lanes.lane_centre_offset_m(spec.lane))
+        gates: list[Gate] = []
+        s = spec.start_station_m
+        for sec in spec.sections:
+            if sec.gate is not None:
+                assert sec.offset_m is not None
+                width = sec.gate.vehicle_width_factor * vehicle_width_m + sec.gate.extra_width_m
+                gates.append(
+                    Gate(len(gates), s, s + sec.length_m, base + sec.offset_m, width, sec.label)
+                )
+            s += sec.length_m
+        self.gates: tuple[Gate, ...] = tuple(gates)
+        self.start_station_m = float(spec.start_station_m)
+        self.end_station_m = float(s)
+        self.base_offset_m = base
+        # vertices of the original profile: both ends of every gate
+        self.vertex_station_m = np.array([x for g in gates for x in (g.s_start_m, g.s_end_m)])
+        self.vertex_offset_m = np.repeat([g.centre_offset_m for g in gates], 2)
+
+    @property
+    def length_m(self) -> float:
+        return self.end_station_m - self.start_station_m
+
+    def offset_m(self, station_m: Any) -> Any:
+        """Original profile L(s) [m] (piecewise linear through the gate centres)."""
+        out = np.interp(station_m, self.vertex_station_m, self.vertex_offset_m)
+        return float(out) if np.ndim(out) == 0 else out
+
+    def slope(self, station_m: Any) -> Any:
+        """dL/ds of the original profile (right-continuous at the vertices)."""
+        s = np.asarray(station_m, dtype=float)
+        vs, vl = self.vertex_station_m, self.vertex_offset_m
+        k = np.clip(np.searchsorted(vs, s, side="right") - 1, 0, vs.size - 2)
+        ds = np.diff(vs)
+        seg = np.where(ds > 0, np.diff(vl) / np.where(ds > 0, ds, 1.0), 0.0)[k]
+        out = np.where((s < vs[0]) | (s >= vs[-1]), 0.0, seg)
+        return float(out) if out.ndim == 0 else out
+
+    def overlaps(self, s_from_m: float, s_to_m: float) -> bool:
+        """Whether the station interval [s_from_m, s_to_m] meets the course."""
+        return s_to_m >= self.start_station_m and s_from_m <= self.end_station_m
+
+    def gate_index(self, station_m: Any) -> Any:
+        """Index of the gate containing station s (-1 outside every gate)."""
+        s = np.asarray(station_m, dtype=float)
+        out = np.full(s.shape, -1, dtype=int)
+        for g in self.gates:
+            out[(s >= g.s_start_m) & (s <= g.s_end_m)] = g.index
+        return int(out) if out.ndim == 0 else out
+
+    def gate_bounds(
+        self, station_m: np.ndarray, margin_m: float | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds on the CoG offset inside the gates (eq. 19 Dr, Dl): the cone lines less half
+        the vehicle width and ``margin_m`` (default ``gate_margin_m``); -inf / +inf outside
+        every gate."""
+        s = np.asarray(station_m, dtype=float)
+        lo = np.full(s.shape, -np.inf)
+        hi = np.full(s.shape, np.inf)
+        margin = self.gate_margin_m if margin_m is None else float(margin_m)
+        shrink = 0.5 * self.vehicle_width_m + margin
+        for g in self.gates:
+            m = (s >= g.s_start_m) & (s <= g.s_end_m)
+            lo[m] = g.right_m + shrink
+            hi[m] = g.left_m - shrink
+        return lo, hi
+
+
 def load_road(path: str | Path) -> Road:
     """Load and validate a map file and build its :class:`Road`."""
     spec = load_dataclass(MapSpec, path)
     try:
         return Road(spec)
     except ConfigError as exc:
-        raise ConfigError(str(exc), source=path) from None
+        msg = str(exc).removeprefix(f"{exc.field_path}: " if exc.field_path else "")
+        raise ConfigError(msg, source=path, field_path=exc.field_path) from None

@@ -124,6 +124,13 @@ class MessageMonitor:
         while self._errors and now_s - self._errors[0] > self._p.error_window_s:
             self._errors.popleft()
 
+    def excuse(self, gap_s: float) -> None:
+        """The ECU itself was not running for ``gap_s`` (a stall: missed cycles): that time
+        does not count against the message's freshness. A message that really stopped during
+        the stall is then detected at most ``gap_s`` later."""
+        if math.isfinite(self.last_good_s):
+            self.last_good_s += gap_s
+
     def check(self, now_s: float) -> None:
         """Freshness check, once per cycle."""
         self._trim(now_s)
@@ -181,6 +188,11 @@ class Supervisor:
         mon = self.monitors.get(name)
         if mon is not None:
             mon.error(now_s, code)
+
+    def excuse_stall(self, gap_s: float) -> None:
+        """The ECU's own stall of ``gap_s`` (skipped cycles) is not an input timeout."""
+        for mon in self.monitors.values():
+            mon.excuse(gap_s)
 
     def immediate_fault(self, code: FaultCode) -> None:
         """An execution fault that disables at once (spoofing, EPS fault, ...); latched."""

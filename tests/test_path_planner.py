@@ -61,7 +61,8 @@ def test_curve_cuts_curvature_inside_lane_bounds():
     # curvature, here the natural condition L'' = 0)
     dk = np.abs(np.diff(r.curvature_1pm))[1:-1]
     assert np.max(dk) < 0.15 * np.max(np.abs(np.diff(k_lane)))
-    assert np.all(r.offset_m >= r.lower_m - 1e-4) and np.all(r.offset_m <= r.upper_m + 1e-4)
+    # the corridor is soft (exact L1 penalty): held to the solver tolerance
+    assert np.all(r.offset_m >= r.lower_m - 1e-3) and np.all(r.offset_m <= r.upper_m + 1e-3)
     half = 0.5 * WIDTH
     assert np.all(r.offset_m - half >= pp.road.lanes.lane_right_edge_offset_m(0))
     assert np.all(r.offset_m + half <= pp.road.lanes.lane_left_edge_offset_m(0))
@@ -292,3 +293,65 @@ def test_bad_input():
             vehicle_width_m=0,
             vehicle_length_m=5,
         )
+
+
+def test_clothoid_hairpin_tight_start_solves_with_soft_corridor():
+    """Regression (clothoid_road, R = 60 m hairpin): the host 6 cm outside its corridor at the
+    outer edge, heading out, with the previous plan's curvature pinned. With a hard corridor
+    the bound multipliers reached 1e3-1e4 and OSQP hit max_iter (fallback, then SAFE_STOP);
+    the soft corridor solves it, leaves the corridor by a few cm only and stays on the road."""
+    pp = planner("clothoid_loop")
+    for s0, L0, psi, k0, v in (
+        (742.7, -2.586, -0.0119, 0.0211, 11.3),
+        (739.3, -2.556, -0.0263, 0.0211, 12.4),
+    ):
+        s = pp.stations(s0)
+        Ld = np.full(s.size, -1.875)
+        lo, hi = pp.corridor(s, (0, 0), Ld)
+        assert L0 < lo[0]  # starts outside the corridor
+        r = pp.plan(
+            s, Ld, lo, hi, start_offset_m=L0, start_heading_rel_rad=psi,
+            start_curvature_1pm=k0, host_speed_mps=v,
+        )  # fmt: skip
+        assert r.solved and not r.fallback, r.status
+        assert r.offset_m[0] == pytest.approx(L0, abs=1e-9)
+        assert r.curvature_1pm[0] == pytest.approx(k0, abs=1e-4)
+        assert 0.0 < r.corridor_violation_m < 0.1
+        road_lo, _ = pp.physical_corridor(s, Ld)
+        assert np.all(r.offset_m >= road_lo - 1e-4)  # hard: on the road
+        far = r.stations_m - s0 > 40.0
+        assert np.all(r.offset_m[far] >= lo[far] - 1e-3)  # led back into the corridor
+
+
+def test_soft_corridor_is_exact_when_feasible_and_hard_bounds_are_physical():
+    pp = planner("t4_straight")
+    s = pp.stations(0.0)
+    Ld = np.full(s.size, -1.875)
+    ob = RoadObstacle(station_m=60.0, offset_m=1.0, length_m=5.0, width_m=1.9)
+    lo, hi = pp.corridor(s, (0, 1), Ld, (ob,))
+    p_lo, p_hi = pp.physical_corridor(s, Ld, (ob,))
+    at = (s > 50) & (s < 70)
+    half = 0.5 * WIDTH
+    assert np.all(p_hi[at] == pytest.approx(1.0 - 0.95 - half - CFG.hard_obstacle_margin_m))
+    assert np.all(p_lo == pytest.approx(-3.75 + half + CFG.hard_edge_margin_m))
+    assert np.all(p_lo <= lo) and np.all(p_hi >= hi)  # the corridor lies inside
+    # a target beyond the corridor edge: the path stops at the (soft) edge, not beyond it
+    Ld_out = np.full(s.size, -2.9)
+    r = pp.plan(s, Ld_out, lo, hi, start_offset_m=-1.875, hard_lower_m=p_lo, hard_upper_m=p_hi)
+    assert r.solved and r.corridor_violation_m < 1e-3
+    assert np.min(r.offset_m) == pytest.approx(lo[0], abs=1e-3)
+    # a host start beyond the physical bound (already off the road) is still contained
+    r2 = pp.plan(s, Ld, lo, hi, start_offset_m=-3.0)
+    assert r2.solved and r2.offset_m[0] == pytest.approx(-3.0)
+    with pytest.raises(ValueError):
+        pp.plan(s, Ld, lo, hi, start_offset_m=-1.875, hard_lower_m=p_lo + np.nan)
+
+
+def test_hard_margins_must_not_exceed_the_corridor_margins(tmp_path):
+    from ecu.config import ConfigError
+
+    text = (ROOT / "config/ecu/planning.yaml").read_text()
+    bad = tmp_path / "planning.yaml"
+    bad.write_text(text.replace("hard_obstacle_margin_m: 0.1", "hard_obstacle_margin_m: 0.9"))
+    with pytest.raises(ConfigError, match="path.hard_obstacle_margin_m"):
+        load_planning_config(bad)

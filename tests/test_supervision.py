@@ -167,3 +167,27 @@ def test_execution_faults_soft_disable_after_a_run(kw, limit, fault):
 def test_unknown_supervised_message_rejected():
     with pytest.raises(ValueError):
         Supervisor(SupervisionParams(messages={"NOPE": "degrade"}), CYCLES)
+
+
+def test_the_ecus_own_stall_is_not_an_input_timeout():
+    """300 ms without cycles (SIGSTOP): the frames queued meanwhile arrive in the first cycle
+    after it; the gap is excused, a message that really stopped is still caught after it."""
+    for excused in (True, False):
+        sup = make()
+        t = feed(sup, 0.0, 1.0)
+        assert sup.state == ControllerState.ACTIVE
+        # stalled from t to t + 0.3: no update and no frame handled
+        t_resume = t + 0.3
+        if excused:
+            sup.excuse_stall(0.3)
+        st = sup.update(t_resume, standstill=False)
+        if excused:
+            assert st.state == ControllerState.ACTIVE and st.fault == FaultCode.NONE
+        else:
+            assert st.state == ControllerState.FAULT  # EPS_Status timed out
+    # after an excused stall, a message that stays silent still times out
+    sup = make()
+    t = feed(sup, 0.0, 1.0)
+    sup.excuse_stall(0.3)
+    feed(sup, t + 0.3, t + 0.6, skip={"LOC_Pose"})
+    assert sup.state == ControllerState.SAFE_STOP and sup.fault == FaultCode.LOC_LOST

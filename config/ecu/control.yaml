@@ -2,8 +2,9 @@
 # Vehicle parameters (mass, tyres, engine map, brake split) come from the shared vehicle file
 # config/vehicles/*.yaml, never from here. SI units unless a key says otherwise.
 
-# Which trajectory controller runs: ltv_mpc (paper §3, 5-DOF model) or linear_mpc_2dof
-# (the §5.2 comparison baseline: linear bicycle MPC + separate P speed loop).
+# Which trajectory controller runs: ltv_mpc (paper §3, 5-DOF model), or one of the §5.2
+# comparison baselines: linear_mpc_2dof (linear bicycle MPC + separate P speed loop) or
+# macadam_preview (MacAdam's optimal preview driver model + the same P speed loop).
 controller: ltv_mpc
 sample_time_s: 0.02          # Table A1 Ts
 prediction_horizon: 50       # Table A1 Np
@@ -42,6 +43,18 @@ linear_mpc_2dof:
   steer_increment_weight: 20.0
   speed_floor_mps: 1.0
   speed_gain_per_s: 1.0           # a = K (u_ref - u)
+  accel_min_mps2: -3.5
+  accel_max_mps2: 2.0
+
+# Comparison driver model of §5.2: MacAdam's optimal preview control (refs. 6, 7), single-point
+# preview on the linear 2-DOF model, transport delay + first-order lag (ecu/macadam.py).
+macadam_preview:
+  preview_time_s: 1.0             # T (<= prediction_horizon x sample_time_s: the reference)
+  preview_points: 1               # single-point preview
+  transport_delay_s: 0.1          # driver dead time (whole cycles)
+  lag_time_constant_s: 0.1        # neuromuscular lag
+  speed_floor_mps: 1.0
+  speed_gain_per_s: 1.0           # the linear variant's P speed loop
   accel_min_mps2: -3.5
   accel_max_mps2: 2.0
 
@@ -104,7 +117,7 @@ acc:
   relative_speed_weight: 10.0     # w2, per (m/s)^2
   accel_weight: 10.0              # w3, per (m/s^2)^2
   jerk_weight: 0.0                # on (a_j - a_{j-1})^2 per (m/s^2)^2 (deviation, 0 = paper)
-  accel_min_mps2: -3.0           # comfort braking authority (ISO 15622 allows -3.5; paper T4: -2.9)
+  accel_min_mps2: -2.9           # braking authority: the paper's T4/T5 minimum (ISO 15622 allows -3.5)
   accel_max_mps2: 2.0
   jerk_min_mps3: -5.0
   jerk_max_mps3: 2.5

@@ -24,10 +24,21 @@ planning:
       peak_curvature: 0.0
     edge_margin_m: 0.3           # kept from lane/road edges beyond half the vehicle width (0.2 let the host's corners leave the road at the T3 bend exit)
     obstacle_lateral_margin_m: 0.5       # lateral clearance to an obstacle's side
+    # The corridor above (lane edges and obstacles, with their margins) is a soft constraint:
+    # an exact L1 penalty (the path keeps it whenever doing so costs less than this per metre
+    # of violation and metre of road, i.e. always but in a tight start) plus a small quadratic
+    # term for the solver. Hard bounds are only the physical ones: the road edges and the
+    # obstacles' sides (plus the hard margins below). With a hard corridor, a host at its edge
+    # heading out with its curvature pinned made the QP stiff (bound multipliers 1e3-1e4
+    # against ~10) and OSQP hit max_iter (clothoid_road, R = 60 m hairpin).
+    corridor_violation_weight: 100.0           # [1/m^2]: 1 cm over 10 m costs 10
+    corridor_violation_quadratic_weight: 1000.0  # [1/m^3]: 1 cm over 10 m costs 1e-3
+    hard_edge_margin_m: 0.0      # hard bound: the host's footprint stays on the road
+    hard_obstacle_margin_m: 0.1  # hard bound: lateral clearance to an obstacle's side
     obstacle_longitudinal_margin_m: 5.0  # added to half the two vehicles' lengths
     reentry_distance_m: 20.0     # a host outside its corridor is led back over this distance
     reentry_time_s: 2.0          # ... or over v_host * this if longer (40 m at 20 m/s)
-    reentry_curvature_1pm: 0.01  # room for a host heading out: dL^2 / (2 * this) ...
+    reentry_curvature_1pm: 0.01  # hard bounds only: room for a host heading out: dL^2 / (2 * this) ...
     reentry_max_excursion_m: 0.1 # ... at most this (more fed back into wider and wider exits)
     pin_heading: true            # spline slope D_0 from the host's heading to the road (eq. 17)
     pin_terminal_heading: true   # path parallel to the reference at the horizon end

@@ -16,5 +16,5 @@ checks:
   max_abs_ay_mps2: {max: 5.2}
   max_abs_yaw_rate_dps: {max: 20.0}
   ax_min_mps2: {min: -3.5}
-  ax_max_mps2: {max: 3.0}       # paper 1.5; ours peaks at ~2.6 in a 4->3 kickdown at the bend exit
+  ax_max_mps2: {max: 2.0}       # paper 1.5; ours 1.76: the plan's 1.5 plus the 4->5 upshift at the start
   max_abs_lateral_error_m: {max: 0.4}

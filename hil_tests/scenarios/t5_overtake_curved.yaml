@@ -20,7 +20,7 @@ checks:
   max_speed_mps: {max: 20.5}
   max_abs_ay_mps2: {max: 3.92}
   max_abs_yaw_rate_dps: {max: 10.0}
-  ax_min_mps2: {min: -3.5}
+  ax_min_mps2: {min: -2.95}     # paper -2.9 (the ACC's braking authority); measured -2.90
   ax_max_mps2: {max: 2.0}
   min_gap_m: {min: 5.0}
   max_abs_lateral_error_m: {max: 0.3}

@@ -1,0 +1,21 @@
+# Paper Test 2 (sec. 5.2, Figure 8): ISO 3888-1 double lane change at a constant 20 m/s,
+# controller: MacAdam optimal preview driver model, no path planning.
+name: t2_dlc_macadam_preview
+description: double lane change at 20 m/s, MacAdam optimal preview driver model, no path planning (paper Test 2)
+map: ../../config/maps/t2_straight.yaml
+vehicle: ../../config/vehicles/e_class_sedan.yaml
+duration_s: 14
+host: {station_m: 10.0, lane: 0, speed_mps: 20.0}
+ecu:
+  desired_speed_mps: 20.0
+  lateral_accel_max_mps2: 8.0     # no speed reduction for the course (paper: constant 20 m/s)
+  lateral_jerk_max_mps3: 100.0    # a severe lane change: not the ISO 11270 lane-keeping 5 m/s^3
+  controller: macadam_preview
+  planning: false
+  overtaking: false
+checks:
+  tactical_sequence: [LANE_KEEP]
+  max_speed_mps: {max: 20.5}
+  min_speed_mps: {min: 19.0}
+  max_abs_ay_mps2: {max: 4.5}           # measured 3.07
+  max_abs_lateral_error_m: {max: 0.5}   # against the raw profile (its plan); measured 0.31
