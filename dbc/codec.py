@@ -289,9 +289,16 @@ class FrameParser:
                 # a message of the bus contract this node does not consume: not an error
                 self.ignored[known.name] += 1
                 return None
-            # standard IDs by value (at most 2048 labels); extended ones pooled, so a flood of
-            # random 29-bit IDs cannot grow the counters without bound
-            self._reject("extended" if frame.is_extended_id else f"0x{fid:X}", Reject.UNKNOWN_ID)
+            # standard IDs by value (at most 2048 labels); extended ones pooled, and so are
+            # "standard" IDs above 0x7FF (a udp_multicast peer can send them), so a flood of
+            # random IDs cannot grow the counters without bound
+            if frame.is_extended_id:
+                label = "extended"
+            elif fid > 0x7FF:
+                label = "invalid_standard"
+            else:
+                label = f"0x{fid:X}"
+            self._reject(label, Reject.UNKNOWN_ID)
             return None
         if frame.is_remote_frame or frame.is_error_frame:
             self._reject(spec.name, Reject.MALFORMED)

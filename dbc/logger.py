@@ -12,11 +12,14 @@ python-can's :class:`can.CanutilsLogReader` and ``cantools decode`` read it back
   per frame within the step, so that a lockstep run gives a byte-identical log.
 
 The logger counts what it wrote and, on the embedded bus, reads the kernel's drop counter of its
-own socket (``/proc/net/udp``) so that a loss it could not avoid is reported, never silent.
+own socket (``/proc/net/udp``) and the datagrams it could not decode, so that a loss it could
+not avoid is reported, never silent (``--stats-file``: the figures as JSON, for the HIL runner's
+frame accounting; exit status 3 when anything was lost).
 """
 
 from __future__ import annotations
 
+import json
 import signal
 import sys
 import threading
@@ -65,8 +68,18 @@ def udp_drops(inode: int | None) -> int | None:
 class LogStats:
     frames: int = 0
     kernel_drops: int | None = None
+    undecodable: int = 0
+    """Datagrams on the bus that were not a frame (lost frames, never silent)."""
     started_s: float = 0.0
     stopped_s: float = 0.0
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "frames": self.frames,
+            "kernel_drops": self.kernel_drops,
+            "undecodable": self.undecodable,
+            "duration_s": round(self.stopped_s - self.started_s, 3),
+        }
 
 
 class CandumpLogger:
@@ -138,6 +151,7 @@ class CandumpLogger:
         drops = udp_drops(self._inode())
         if drops is not None and self._drops_at_start is not None:
             self.stats.kernel_drops = drops - self._drops_at_start
+        self.stats.undecodable = int(getattr(self.bus, "undecodable", 0) or 0)
         return self.stats
 
 
@@ -155,6 +169,10 @@ def record_main(args: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     p.add_argument("--count", type=int, default=None, help="stop after this many frames")
     p.add_argument("--ready-file", type=Path, default=None, help="touch when listening")
+    p.add_argument(
+        "--stats-file", type=Path, default=None,
+        help="write frames, kernel drops and undecodable datagrams as JSON here at the end",
+    )  # fmt: skip
     ns = p.parse_args(args)
     try:
         bus = open_bus(ns.bus)
@@ -170,8 +188,14 @@ def record_main(args: list[str] | None = None) -> int:
         stats = logger.run(duration_s=ns.duration, max_frames=ns.count)
     bus.shutdown()
     drops = "unknown" if stats.kernel_drops is None else str(stats.kernel_drops)
-    print(f"canlog record: {stats.frames} frames to {ns.out}, kernel drops {drops}", flush=True)
-    return 0 if not stats.kernel_drops else 3
+    print(
+        f"canlog record: {stats.frames} frames to {ns.out}, kernel drops {drops}, "
+        f"undecodable {stats.undecodable}",
+        flush=True,
+    )
+    if ns.stats_file is not None:
+        ns.stats_file.write_text(json.dumps(stats.as_dict()) + "\n")
+    return 0 if not (stats.kernel_drops or stats.undecodable) else 3
 
 
 def read_candump(path: str | Path) -> list[can.Message]:

@@ -136,6 +136,7 @@ def _parse(raw: bytes, line_no: int) -> LogFrame | None:
         or not sec.isdigit()
         or len(sec) > 20
         or not sep
+        or not ident  # '#00': int(b"", 16) would raise
         or ident.translate(None, _HEX_DIGITS)
     ):
         return _parse_slow(raw, line_no)

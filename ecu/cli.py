@@ -19,12 +19,13 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import json  # noqa: E402
 import signal  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from dbc.bus import DEFAULT_BUS_SPEC, BusSpecError, open_bus  # noqa: E402
-from dbc.cli_util import parse_cli  # noqa: E402
+from dbc.cli_util import ignore_late_stop_signals, parse_cli  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -47,7 +48,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lockstep", action="store_true", help="one cycle per SIM_Sync frame")
     p.add_argument("--max-speed", type=float, default=None, help="maximum speed [m/s]")
     p.add_argument("--max-lat-accel", type=float, default=None, help="lateral accel limit [m/s^2]")
-    p.add_argument("--controller", choices=("ltv_mpc", "linear_mpc_2dof"), default=None)
+    p.add_argument(
+        "--max-lat-jerk", type=float, default=None,
+        help="output monitor's lateral jerk envelope [m/s^3] (default: the calibration's)",
+    )  # fmt: skip
+    p.add_argument(
+        "--controller", choices=("ltv_mpc", "linear_mpc_2dof", "macadam_preview"), default=None
+    )
     p.add_argument("--no-planning", action="store_true", help="track the lane reference directly")
     p.add_argument("--no-overtaking", action="store_true", help="never change lanes")
     p.add_argument("--duration", type=float, default=None, help="stop after this ECU time [s]")
@@ -66,6 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_cli(build_parser(), argv)
+    if args.max_lat_jerk is not None and not 0 < args.max_lat_jerk < float("inf"):
+        print(f"ecu: --max-lat-jerk must be > 0, got {args.max_lat_jerk}", file=sys.stderr)
+        return 2
     from ecu.app import Overrides, build_app
     from ecu.config import ConfigError
     from ecu.ecu_config import DEFAULT_ECU_CONFIG, load_ecu_config
@@ -95,6 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     overrides = Overrides(
         desired_speed_mps=args.max_speed,
         lateral_accel_max_mps2=args.max_lat_accel,
+        lateral_jerk_max_mps3=args.max_lat_jerk,
         controller=args.controller,
         planning=not args.no_planning,
         overtaking=not args.no_overtaking,
@@ -110,12 +121,18 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: app.stop())
+    from ecu.rx import SentFrameCounter
+
+    sent = SentFrameCounter(bus)
     try:
         app.run(args.duration, ready_file=args.ready_file)
     finally:
         bus.shutdown()
         if out_file is not None:
             out_file.close()
+        # the HIL runner's frame accounting: every frame this process put on the bus
+        print(json.dumps({"event": "frames_sent", "count": sent.count}), flush=True)
+    ignore_late_stop_signals()
     return 0
 
 

@@ -58,9 +58,17 @@ def load_yaml(path: str | Path) -> Any:
     """Read a YAML file, turning I/O and syntax problems into :class:`ConfigError`."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        raw = p.read_bytes()
     except OSError as exc:
         raise ConfigError(f"cannot read file ({exc.strerror or exc})", source=p) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise ConfigError(
+            f"not UTF-8 (byte 0x{raw[exc.start]:02x} at offset {exc.start}, line {line})",
+            source=p,
+        ) from None
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -68,6 +76,10 @@ def load_yaml(path: str | Path) -> Any:
         loc = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         problem = getattr(exc, "problem", None) or str(exc)
         raise ConfigError(f"invalid YAML{loc}: {problem}", source=p) from None
+    except RecursionError:  # PyYAML's composer recurses once per nesting level
+        raise ConfigError("invalid YAML: nesting too deep", source=p) from None
+    except ValueError as exc:  # a constructor's own check: 2020-02-30, a 5000-digit integer
+        raise ConfigError(f"invalid YAML value: {exc}", source=p) from None
 
 
 def load_dataclass(cls: type[T], path: str | Path, key: str | None = None) -> T:
@@ -139,6 +151,12 @@ def _kind(value: Any) -> str:
     return type(value).__name__
 
 
+def _show(value: Any, limit: int = 80) -> str:
+    """``repr`` of a bad value, shortened so that an error message stays readable."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
 def _convert(tp: Any, value: Any, path: str, meta: typing.Mapping[str, Any]) -> Any:
     origin = get_origin(tp)
     if tp is Any:
@@ -159,7 +177,8 @@ def _convert(tp: Any, value: Any, path: str, meta: typing.Mapping[str, Any]) -> 
         allowed = get_args(tp)
         if value not in allowed:
             raise ConfigError(
-                f"must be one of {', '.join(map(repr, allowed))}, got {value!r}", field_path=path
+                f"must be one of {', '.join(map(repr, allowed))}, got {_show(value)}",
+                field_path=path,
             )
         return value
     if origin in (list, tuple):
@@ -183,12 +202,22 @@ def _convert(tp: Any, value: Any, path: str, meta: typing.Mapping[str, Any]) -> 
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"expected an integer, got {_kind(value)}", field_path=path)
-        _check_range(float(value), path, meta)
+        try:
+            _check_range(float(value), path, meta)
+        except OverflowError:  # hundreds of digits
+            raise ConfigError("integer too large for a float", field_path=path) from None
+        if not -(2**63) <= value < 2**63:
+            raise ConfigError(f"integer too large ({value.bit_length()} bits)", field_path=path)
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"expected a number, got {_kind(value)}", field_path=path)
-        v = float(value)
+        try:
+            v = float(value)
+        except OverflowError:  # a YAML integer with hundreds of digits
+            raise ConfigError(
+                "must be finite, got a number too large for a float", field_path=path
+            ) from None
         if not math.isfinite(v):
             raise ConfigError(f"must be finite, got {value!r}", field_path=path)
         _check_range(v, path, meta)

@@ -11,6 +11,7 @@ its output against the ECU frames of the same log.
 from __future__ import annotations
 
 import gzip
+import zlib
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any, TextIO
@@ -24,15 +25,25 @@ from dbc.logger import format_candump_line
 def open_log(path: str | Path) -> TextIO:
     """A candump log as text, gzip-compressed (``.gz``) or not."""
     p = Path(path)
+    # newline="\n": a stray CR is part of its line (as candump and LogReader see it), not a
+    # line break of its own that would shift every later line number
     if p.suffix == ".gz":
-        return gzip.open(p, "rt", encoding="ascii", errors="replace")
-    return p.open(encoding="ascii", errors="replace")
+        return gzip.open(p, "rt", encoding="ascii", errors="replace", newline="\n")
+    return p.open(encoding="ascii", errors="replace", newline="\n")
 
 
 def read_frames(path: str | Path) -> tuple[list[LogFrame], list[LogLineError]]:
+    """Every frame of a log and the errors of its bad lines. A damaged ``.gz`` (truncated,
+    corrupt) keeps the frames read before the damage and reports it as an error."""
     errors: list[LogLineError] = []
+    frames: list[LogFrame] = []
     with open_log(path) as fh:
-        return list(iter_log(fh, errors)), errors
+        try:
+            frames.extend(iter_log(fh, errors))
+        except (EOFError, gzip.BadGzipFile, zlib.error) as exc:
+            line_no = (frames[-1].line_no + 1) if frames else 1
+            errors.append(LogLineError(line_no, "", f"compressed log damaged: {exc}"))
+    return frames, errors
 
 
 def to_message(f: LogFrame) -> can.Message:

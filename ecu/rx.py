@@ -115,3 +115,18 @@ class RxLayer:
 
     def timeouts(self) -> int:
         return sum(m.timeouts for m in self.supervisor.monitors.values())
+
+
+class SentFrameCounter:
+    """Counts the frames sent on ``bus`` (wraps the instance's ``send``), so that a process can
+    report at exit how many frames it put on the bus (the HIL runner's frame accounting)."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.count = 0
+        send = bus.send
+
+        def counted(msg: can.Message, timeout: float | None = None) -> None:
+            send(msg, timeout)
+            self.count += 1
+
+        bus.send = counted  # type: ignore[method-assign]

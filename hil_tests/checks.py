@@ -17,6 +17,20 @@ Example::
 Always checked, unless a scenario overrides them: no collision, no road departure, zero E2E
 errors, zero malformed log lines, zero deadline misses (realtime runs only), and the ECU never
 on its fallback for more than ``max_fallback_fraction`` of the run.
+
+Fault scenarios (``faults:``, see :mod:`plant_sim.faults`) add checks of the reaction, all
+computed from the log::
+
+    checks:
+      allowed_controller_states: ['OFF', ACTIVE, SAFE_STOP]   # quote OFF: YAML reads it as false
+      required_controller_states: [SAFE_STOP]      # each must appear
+      reactions:                                   # time from the onset to the reaction
+        - {onset_s: 5.0, controller_states: [SAFE_STOP], fault_code: INPUT_E2E, within_s: 0.1}
+        - {onset_s: 5.0, onset: ecu_silent, plant_command_timeout: true, within_s: 0.14}
+      diag_counters: {RxCounterErrors: {min: 5}}    # ADAS_Diag counters (highest value seen)
+      steer_within_monitor: true      # command steps <= the monitor's rate limit x one cycle
+      max_status_frames_per_cycle: 2  # no burst of catch-up cycles
+      final_controller_states: [ACTIVE]   # the state at the end (control resumed)
 """
 
 from __future__ import annotations
@@ -25,7 +39,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from ecu.config import ConfigError, from_mapping
+import numpy as np
+
+from ecu.config import ConfigError, from_mapping, rng
+from ecu.supervision import ControllerState, FaultCode
 from ecu.tactical import TacticalState
 
 
@@ -43,7 +60,10 @@ class Bound:
 class EcuSection:
     desired_speed_mps: float | None = None
     lateral_accel_max_mps2: float | None = None
-    controller: Literal["ltv_mpc", "linear_mpc_2dof"] | None = None
+    lateral_jerk_max_mps3: float | None = field(default=None, metadata=rng(gt=0))
+    """The output monitor's lateral-jerk envelope (default: the calibration's ISO 11270 value,
+    5 m/s^3, for lane keeping; a severe double lane change at 20 m/s needs more)."""
+    controller: Literal["ltv_mpc", "linear_mpc_2dof", "macadam_preview"] | None = None
     planning: bool = True
     """False: track the road/lane reference directly (comparative study, paper Test 2)."""
     overtaking: bool = True
@@ -60,6 +80,52 @@ KPI_NAMES = (
 )  # fmt: skip
 
 
+def _check_names(names: list[str] | None, enum: type, path: str) -> None:
+    for n in names or []:
+        if n not in enum.__members__:
+            raise ConfigError(
+                f"unknown {enum.__name__} {n!r} (known: {', '.join(enum.__members__)})",
+                field_path=path,
+            )
+
+
+@dataclass(frozen=True)
+class ReactionCheck:
+    """A reaction to a fault, timed from its onset to the first frame that shows it.
+
+    ``onset``: ``scheduled`` = the fault's simulated time ``onset_s``; ``ecu_silent`` = the ECU's
+    last status frame before it fell silent (stall, kill) after ``onset_s``. The reaction: the
+    first ADAS_Status whose controller state is in ``controller_states`` and whose fault code is
+    ``fault_code`` (either optional), or the plant's ``SIM_Status.CmdTimeout``.
+    """
+
+    onset_s: float = field(metadata=rng(ge=0))
+    within_s: float = field(metadata=rng(gt=0))
+    onset: Literal["scheduled", "ecu_silent"] = "scheduled"
+    controller_states: list[str] | None = None
+    fault_code: str | None = None
+    plant_command_timeout: bool = False
+
+    def validate(self) -> None:
+        if not (self.controller_states or self.fault_code or self.plant_command_timeout):
+            raise ConfigError("give controller_states, fault_code or plant_command_timeout")
+        if self.plant_command_timeout and (self.controller_states or self.fault_code):
+            raise ConfigError(
+                "plant_command_timeout is a reaction of its own", field_path="plant_command_timeout"
+            )
+        _check_names(self.controller_states, ControllerState, "controller_states")
+        _check_names([self.fault_code] if self.fault_code else [], FaultCode, "fault_code")
+
+    @property
+    def label(self) -> str:
+        if self.plant_command_timeout:
+            what = "plant CmdTimeout"
+        else:
+            what = "/".join(self.controller_states or ["any"])
+            what += f" {self.fault_code}" if self.fault_code else ""
+        return f"reaction {what} after {self.onset} t={self.onset_s:g}s"
+
+
 @dataclass(frozen=True)
 class ChecksSection:
     collision: bool = False
@@ -74,8 +140,32 @@ class ChecksSection:
     )
     """States the ECU may be in during the run (a safe stop or a fault fails a scenario that
     does not expect one)."""
+    required_controller_states: list[str] = field(default_factory=list)
+    final_controller_states: list[str] | None = None
+    """The state of the ECU's last status frame while the plant ran must be one of these."""
+    reactions: list[ReactionCheck] = field(default_factory=list)
+    diag_counters: dict[str, Bound] = field(default_factory=dict)
+    steer_within_monitor: bool = False
+    max_status_frames_per_cycle: int | None = field(default=None, metadata=rng(ge=1))
 
     def validate(self) -> None:
+        for name in ("allowed_controller_states", "required_controller_states"):
+            _check_names(getattr(self, name), ControllerState, name)
+        _check_names(self.final_controller_states, ControllerState, "final_controller_states")
+        from dbc.codec import CanDatabase
+
+        diag = set(CanDatabase().specs["ADAS_Diag"].signals) - {
+            "DiagPage",
+            "E2E_CRC",
+            "E2E_Counter",
+        }
+        unknown_counters = set(self.diag_counters) - diag
+        if unknown_counters:
+            raise ConfigError(
+                f"unknown counter(s) {', '.join(sorted(unknown_counters))} "
+                f"(ADAS_Diag has: {', '.join(sorted(diag))})",
+                field_path="diag_counters",
+            )
         unknown = set(self.limits) - set(KPI_NAMES)
         if unknown:
             raise ConfigError(
@@ -94,9 +184,19 @@ class ChecksSection:
 def parse_sections(ecu: dict[str, Any], checks: dict[str, Any]) -> tuple[EcuSection, ChecksSection]:
     """Validate the ``ecu`` and ``checks`` mappings of a scenario; KPI bounds may be given at
     the top level of ``checks`` (``max_speed_mps: {max: 25}``)."""
+    for name, section in (("ecu", ecu), ("checks", checks)):
+        if section is not None and not isinstance(section, dict):
+            raise ConfigError(f"expected a mapping, got {type(section).__name__}", field_path=name)
     e = from_mapping(EcuSection, ecu or {}, "ecu")
     raw = dict(checks or {})
-    limits = dict(raw.pop("limits", {}) or {})
+    limits = raw.pop("limits", None)
+    if limits is None:
+        limits = {}
+    if not isinstance(limits, dict):
+        raise ConfigError(
+            f"expected a mapping, got {type(limits).__name__}", field_path="checks.limits"
+        )
+    limits = dict(limits)
     for k in list(raw):
         if k in KPI_NAMES:
             limits[k] = raw.pop(k)
@@ -165,3 +265,101 @@ def evaluate(
                         seq == checks.tactical_sequence)
         )  # fmt: skip
     return res
+
+
+@dataclass(frozen=True)
+class MonitorLimits:
+    """The output monitor's limits the commands must respect (from the control calibration)."""
+
+    steer_wheel_angle_max_rad: float
+    steer_step_max_rad: float
+    """Rate limit x one control cycle."""
+    cycle_time_s: float
+
+
+def evaluate_faults(
+    run: Any, checks: ChecksSection, monitor: MonitorLimits | None
+) -> tuple[list[CheckResult], list[dict[str, Any]]]:
+    """The fault checks of a scenario, from its log: results and the measured reactions."""
+    from hil_tests import kpi
+
+    res: list[CheckResult] = []
+    status = run.get("ADAS_Status")
+    seen = (
+        {ControllerState(int(x)).name for x in status["ControllerState"]} if len(status) else set()
+    )
+    for name in checks.required_controller_states:
+        res.append(
+            CheckResult(f"controller_state_reached:{name}", name in seen, True, name in seen)
+        )
+    if checks.final_controller_states is not None:
+        plant = run.get("SIM_Status")
+        end_t = plant.t[-1] if len(plant) else math.inf
+        keep = status.t <= end_t + 1e-9 if len(status) else np.zeros(0, bool)
+        if len(status):  # not the ECU's own shutdown frame
+            keep &= status["FaultCode"] != int(FaultCode.SHUTDOWN)
+        last = (
+            ControllerState(int(status["ControllerState"][keep][-1])).name if np.any(keep) else None
+        )
+        res.append(
+            CheckResult("final_controller_state", last, checks.final_controller_states,
+                        last in checks.final_controller_states)
+        )  # fmt: skip
+    measured: list[dict[str, Any]] = []
+    for r in checks.reactions:
+        t0 = kpi.sim_to_log_time(run, r.onset_s)
+        if r.onset == "ecu_silent":
+            t0 = kpi.ecu_silence_onset(run, t0)
+        if r.plant_command_timeout:
+            t1 = kpi.first_plant_timeout_time(run, t0) if math.isfinite(t0) else math.nan
+        else:
+            states = (
+                [int(ControllerState[n]) for n in r.controller_states]
+                if r.controller_states
+                else None
+            )
+            code = int(FaultCode[r.fault_code]) if r.fault_code else None
+            t1 = (
+                kpi.first_status_time(
+                    run,
+                    t0,
+                    states=states,
+                    fault_code=code,
+                    after_silence=r.onset == "ecu_silent",
+                )  # fmt: skip
+                if math.isfinite(t0)
+                else math.nan
+            )
+        dt = t1 - t0
+        ok = math.isfinite(dt) and dt <= r.within_s + 1e-9
+        res.append(CheckResult(r.label, round(dt, 4) if math.isfinite(dt) else "never",
+                               {"max": r.within_s}, ok))  # fmt: skip
+        measured.append({"reaction": r.label, "measured_s": dt, "bound_s": r.within_s})
+    counters = kpi.diag_counter_max(run)
+    for name, b in checks.diag_counters.items():
+        v = counters.get(name, math.nan)
+        ok = math.isfinite(v) and (b.min is None or v >= b.min) and (b.max is None or v <= b.max)
+        limit = {k: x for k, x in (("min", b.min), ("max", b.max)) if x is not None}
+        res.append(CheckResult(f"diag:{name}", v, limit, bool(ok)))
+    if checks.steer_within_monitor:
+        if monitor is None:
+            raise ValueError("steer_within_monitor needs the monitor's limits")
+        sk = kpi.steer_command_kpis(run)
+        tol = 1.05  # the measured angle in the log is up to one EPS frame (10 ms) older
+        for key, limit in (
+            ("max_steer_cmd_step_rad", monitor.steer_step_max_rad),
+            ("engage_steer_jump_rad", monitor.steer_step_max_rad),
+            ("max_abs_steer_cmd_rad", monitor.steer_wheel_angle_max_rad),
+        ):
+            v = sk[key]
+            res.append(
+                CheckResult(key.replace("_rad", "_deg"), round(math.degrees(v), 3),
+                            {"max": round(math.degrees(limit * tol), 3)}, v <= limit * tol)
+            )  # fmt: skip
+    if checks.max_status_frames_per_cycle is not None:
+        cycle = monitor.cycle_time_s if monitor is not None else 0.02
+        n = kpi.max_status_frames_per_cycle(run, cycle)
+        res.append(CheckResult("max_status_frames_per_cycle", n,
+                               {"max": checks.max_status_frames_per_cycle},
+                               n <= checks.max_status_frames_per_cycle))  # fmt: skip
+    return res, measured

@@ -58,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         reexec_in_namespace_if_needed()
     from ecu.config import ConfigError
     from hil_tests.runner import run_scenario, scenario_path
+    from plant_sim.scenario import load_scenario
 
     try:
         path = scenario_path(args.scenario)
@@ -65,9 +66,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hil: {exc}", file=sys.stderr)
         return 2
     out = args.out or Path("out") / path.stem
-    mode = args.mode or "lockstep"
-    print(f"hil: {path.stem} ({mode}) on {args.bus} -> {out}", flush=True)
     try:
+        # a scenario's faults may need a mode (floods and process faults: realtime)
+        needed = load_scenario(path).faults.mode
+        if needed and args.mode and args.mode != needed:
+            print(f"hil: {path.stem}: its faults run in {needed} mode", file=sys.stderr)
+        mode = needed or args.mode or "lockstep"
+        print(f"hil: {path.stem} ({mode}) on {args.bus} -> {out}", flush=True)
         res = run_scenario(
             path, out, mode=mode, bus_spec=args.bus, quiet=args.quiet,
             figures=not args.no_figures, timeout_s=args.timeout, logger=args.logger,

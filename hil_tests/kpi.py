@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
@@ -19,6 +19,7 @@ import numpy as np
 
 from dbc.canlog import LogLineError, iter_log
 from dbc.codec import CanDatabase, FrameParser, Reject
+from ecu.road import ReferencePath, Road
 from ecu.supervision import ControllerState
 from ecu.tactical import TacticalState
 
@@ -64,6 +65,8 @@ class RunLog:
     e2e_by_message: dict[str, int]
     line_errors: list[str]
     frames: int
+    diag: dict[str, Series] = field(default_factory=dict)
+    """ADAS_Diag counters (one series per counter signal, from the page that carries it)."""
 
     def get(self, name: str) -> Series:
         return self.series.get(name) or Series(np.zeros(0), {})
@@ -75,7 +78,11 @@ def read_run_log(path: str | Path, database: CanDatabase | None = None) -> RunLo
     checker = FrameParser(db)
     rows: dict[str, list[tuple[float, tuple[float, ...]]]] = {k: [] for k in _SERIES}
     traffic_rows: dict[int, list[tuple[float, tuple[float, ...]]]] = {}
-    ids = {db.specs[name].frame_id: name for name in (*_SERIES, "SIM_TrafficTruth", "SIM_Sync")}
+    diag_rows: dict[str, list[tuple[float, float]]] = {}
+    ids = {
+        db.specs[name].frame_id: name
+        for name in (*_SERIES, "SIM_TrafficTruth", "SIM_Sync", "ADAS_Diag")
+    }
     # Lockstep runs are judged on simulated time (SIM_Sync step x 20 ms), whatever clock the
     # logger stamped (can-utils candump writes the wall clock); realtime runs on the stamps.
     step_s = db.specs["SIM_Sync"].cycle_time_s
@@ -89,11 +96,16 @@ def read_run_log(path: str | Path, database: CanDatabase | None = None) -> RunLo
                 row = (v["TrafficStation"], v["TrafficOffset"], v["TrafficSpeed"])
                 traffic_rows.setdefault(int(v["VehicleIndex"]), []).append((t, row))
             return
+        if name == "ADAS_Diag":
+            for k, x in v.items():
+                if k not in ("DiagPage", "E2E_CRC", "E2E_Counter"):
+                    diag_rows.setdefault(k, []).append((t, x))
+            return
         rows[name].append((t, tuple(v[s] for s in _SERIES[name])))
 
     errors: list[LogLineError] = []
     frames = 0
-    with open(path, encoding="ascii", errors="replace") as fh:
+    with open(path, encoding="ascii", errors="replace", newline="\n") as fh:
         for f in iter_log(fh, errors):
             frames += 1
             msg = can.Message(
@@ -137,7 +149,11 @@ def read_run_log(path: str | Path, database: CanDatabase | None = None) -> RunLo
         if reason in (Reject.CRC, Reject.COUNTER, Reject.LENGTH, Reject.RANGE, Reject.MALFORMED):
             e2e[str(reason)] += n
             by_msg[label] += n
-    return RunLog(series, traffic, e2e, dict(by_msg), [str(e) for e in errors], frames)
+    diag = {
+        k: Series(np.array([a for a, _ in r]), {"value": np.array([b for _, b in r])})
+        for k, r in diag_rows.items()
+    }
+    return RunLog(series, traffic, e2e, dict(by_msg), [str(e) for e in errors], frames, diag)
 
 
 def _stats(x: np.ndarray) -> dict[str, float]:
@@ -244,3 +260,184 @@ def _min_gap(acc: Series, traffic: dict[int, Series], g: Geometry) -> float:
         if np.any(lat_overlap):
             best = min(best, float(np.min(gap[lat_overlap])))
     return best
+
+
+# ---------------------------------------------------------------------- fault reactions
+# Everything below is computed from the log alone, on the log's time base (simulated time in
+# lockstep, the receive stamps in realtime); a fault scheduled at simulated time t is placed on
+# that base through the plant's SIM_Status.SimTime.
+
+
+def sim_to_log_time(run: RunLog, sim_t_s: float) -> float:
+    """Log time at which the plant's simulated time was ``sim_t_s``."""
+    st = run.get("SIM_Status")
+    if not len(st):
+        return sim_t_s
+    return float(np.interp(sim_t_s, st["SimTime"], st.t))
+
+
+def first_status_time(
+    run: RunLog,
+    after_t: float,
+    *,
+    states: Iterable[int] | None = None,
+    fault_code: int | None = None,
+    after_silence: bool = False,
+) -> float:
+    """Time of the first ADAS_Status frame at or after ``after_t`` whose controller state is in
+    ``states`` and whose fault code is ``fault_code`` (either may be None: any); NaN if none.
+
+    A reaction must follow its onset: NaN if the frame before ``after_t`` already showed it,
+    unless ``after_silence`` (``after_t`` is the ECU's last frame before it fell silent: the
+    first frames after the silence, e.g. of a restarted ECU, are a new showing)."""
+    s = run.get("ADAS_Status")
+    if not len(s):
+        return math.nan
+    ok = np.ones(len(s), bool)
+    if states is not None:
+        ok &= np.isin(s["ControllerState"], list(states))
+    if fault_code is not None:
+        ok &= s["FaultCode"] == fault_code
+    if after_silence:
+        idx = np.flatnonzero(ok & (s.t > after_t + 1e-9))
+        return float(s.t[idx[0]]) if idx.size else math.nan
+    return _first_new(s.t, ok, after_t)
+
+
+def _first_new(t: np.ndarray, shows: np.ndarray, after_t: float) -> float:
+    """First time at or after ``after_t`` where ``shows`` holds, NaN if none or if it already
+    held at the last frame before ``after_t`` (a reaction must follow its onset)."""
+    before = np.flatnonzero(t < after_t - 1e-9)
+    if before.size and shows[before[-1]]:
+        return math.nan
+    idx = np.flatnonzero(shows & (t >= after_t - 1e-9))
+    return float(t[idx[0]]) if idx.size else math.nan
+
+
+def first_plant_timeout_time(run: RunLog, after_t: float) -> float:
+    """First SIM_Status with CmdTimeout = 1 at or after ``after_t`` (the plant's gateway took
+    over: holds steering, brakes); NaN if none or if it was already set before."""
+    s = run.get("SIM_Status")
+    if not len(s):
+        return math.nan
+    return _first_new(s.t, s["CmdTimeout"] > 0, after_t)
+
+
+def ecu_silence_onset(run: RunLog, after_t: float, gap_s: float = 0.06) -> float:
+    """Time of the ECU's last status frame before its first silence longer than ``gap_s``
+    after ``after_t`` (a stalled or killed ECU); NaN if it never fell silent."""
+    s = run.get("ADAS_Status")
+    t = s.t[s.t >= after_t - 1e-9] if len(s) else np.zeros(0)
+    if t.size < 2:
+        return math.nan
+    gaps = np.flatnonzero(np.diff(t) > gap_s)
+    return float(t[gaps[0]]) if gaps.size else math.nan
+
+
+def steer_command_kpis(run: RunLog) -> dict[str, float]:
+    """Steering commands as the output monitor must keep them, from the command frames.
+
+    ``max_steer_cmd_step_rad``: largest change between consecutive enabled command frames (the
+    monitor allows its rate limit x one cycle); ``engage_steer_jump_rad``: largest difference
+    between the first enabled command after a disabled stretch (engagement, also by a restarted
+    ECU) and the measured steering-wheel angle at that time; ``max_abs_steer_cmd_rad``.
+    """
+    cmd, eps = run.get("ADAS_SteerCmd"), run.get("EPS_Status")
+    out = dict.fromkeys(
+        ("max_steer_cmd_step_rad", "engage_steer_jump_rad", "max_abs_steer_cmd_rad"), 0.0
+    )
+    if not len(cmd):
+        return out
+    a, en = cmd["SteerWheelAngleReq"], cmd["SteerReqEnable"] > 0
+    if np.any(en):
+        out["max_abs_steer_cmd_rad"] = float(np.max(np.abs(a[en])))
+    both = en[1:] & en[:-1]
+    if np.any(both):
+        out["max_steer_cmd_step_rad"] = float(np.max(np.abs(np.diff(a))[both]))
+    rising = np.flatnonzero(en & ~np.concatenate(([False], en[:-1])))
+    if rising.size and len(eps):
+        meas = np.interp(cmd.t[rising], eps.t, eps["SteerWheelAngle"])
+        out["engage_steer_jump_rad"] = float(np.max(np.abs(a[rising] - meas)))
+    return out
+
+
+def max_status_frames_per_cycle(run: RunLog, cycle_s: float = 0.02) -> int:
+    """Most ADAS_Status frames within any one cycle time (a stalled ECU must not send a burst
+    of catch-up cycles when it resumes: at most 2)."""
+    t = run.get("ADAS_Status").t
+    if t.size == 0:
+        return 0
+    ends = np.searchsorted(t, t + cycle_s - 1e-6, side="left")
+    return int(np.max(ends - np.arange(t.size)))
+
+
+def diag_counter_max(run: RunLog) -> dict[str, float]:
+    """Highest value of each ADAS_Diag counter seen in the run."""
+    return {k: float(np.max(s["value"])) for k, s in run.diag.items() if len(s)}
+
+
+# ---------------------------------------------------------------------- reference course
+# Paper Test 2: tracking judged against the map's reference course (the original ISO 3888-1
+# profile through the gate centres), the same yardstick for every controller whatever path it
+# was given; and the cone gates, judged on the vehicle's body box.
+
+
+def course_kpis(
+    run: RunLog,
+    road: Road,
+    course: ReferencePath,
+    *,
+    host_length_m: float,
+    host_width_m: float,
+    body_centre_ahead_of_cog_m: float = 0.0,
+) -> dict[str, float | int]:
+    """Lateral error against the course's original profile and cone-gate violations.
+
+    Over the samples with the CoG station inside the course: ``course_max_abs_lateral_error_m``
+    and ``course_rms_lateral_error_m`` (truth offset minus the original profile at the truth
+    station), ``course_max_abs_ay_mps2``. Cone gates: the four corners of the body box
+    (``host_length_m`` x ``host_width_m``, centred ``body_centre_ahead_of_cog_m`` ahead of the
+    CoG) in road coordinates at every truth sample (heading relative to the road; corners
+    placed along the road's tangent at the CoG, exact on the straight courses of ISO 3888);
+    a corner inside a gate's station range and outside its cone lines is a violation.
+    ``cone_gates_hit``: gates with at least one; ``max_gate_excursion_m``: the largest
+    distance of a corner beyond a cone line (0 if none).
+    """
+    acc, mot = run.get("SIM_TruthAccel"), run.get("SIM_TruthMotion")
+    nan = math.nan
+    out: dict[str, float | int] = {
+        "course_max_abs_lateral_error_m": nan,
+        "course_rms_lateral_error_m": nan,
+        "course_max_abs_ay_mps2": nan,
+        "course_rms_ay_mps2": nan,
+        "cone_gates_hit": 0,
+        "max_gate_excursion_m": 0.0,
+    }
+    if not len(acc) or not len(mot):
+        return out
+    s, L = acc["TruthStation"], acc["TruthOffset"]
+    inside = (s >= course.start_station_m) & (s <= course.end_station_m)
+    if np.any(inside):
+        err = (L - course.offset_m(s))[inside]
+        out["course_max_abs_lateral_error_m"] = float(np.max(np.abs(err)))
+        out["course_rms_lateral_error_m"] = float(np.sqrt(np.mean(err**2)))
+        out["course_max_abs_ay_mps2"] = float(np.max(np.abs(acc["TruthAy"][inside])))
+        out["course_rms_ay_mps2"] = float(np.sqrt(np.mean(acc["TruthAy"][inside] ** 2)))
+    yaw = np.interp(acc.t, mot.t, np.unwrap(mot["TruthYaw"]))
+    rel = yaw - np.asarray(road.heading(s), dtype=float)
+    c, sn = np.cos(rel), np.sin(rel)
+    dx = body_centre_ahead_of_cog_m + 0.5 * host_length_m * np.array([1.0, 1.0, -1.0, -1.0])
+    dy = 0.5 * host_width_m * np.array([1.0, -1.0, 1.0, -1.0])
+    s_c = s[:, None] + c[:, None] * dx - sn[:, None] * dy
+    L_c = L[:, None] + sn[:, None] * dx + c[:, None] * dy
+    worst = 0.0
+    for g in course.gates:
+        m = (s_c >= g.s_start_m) & (s_c <= g.s_end_m)
+        if not np.any(m):
+            continue
+        exc = np.maximum(L_c - g.left_m, g.right_m - L_c)[m]
+        if np.max(exc) > 0.0:
+            out["cone_gates_hit"] = int(out["cone_gates_hit"]) + 1
+            worst = max(worst, float(np.max(exc)))
+    out["max_gate_excursion_m"] = worst
+    return out

@@ -6,6 +6,15 @@ shows progress (simulated time, tactical and controller state) from the bus, sto
 at the end, on Ctrl-C and on any failure (children are killed by PID; the namespace vanishes
 with the last of them), then computes the KPIs from the log alone and writes
 ``candump.log``, ``report.json``, ``report.md`` and figures into the output directory.
+
+Fault scenarios (``faults:``, :mod:`plant_sim.faults`): frame faults act in the plant's
+transmit path; the injector node (:mod:`hil_tests.injector`) is started when the scenario
+floods or spoofs; process faults are done here, on the ECU's PID, when the plant's simulated
+time (from the bus) reaches them: SIGSTOP/SIGCONT, SIGKILL and a restart with the same command
+line, CPU-load processes for a window. Whatever happens, a stopped ECU is continued and every
+process this runner started is ended before it returns. Each process reports what it sent
+(the plant and the injector a JSON line, the ECU a ``frames_sent`` event, the logger a stats
+file) and the report compares their sum with the log's frame count.
 """
 
 from __future__ import annotations
@@ -23,11 +32,21 @@ from typing import Literal
 
 from dbc.bus import DEFAULT_BUS_SPEC, open_bus, parse_bus_spec
 from dbc.codec import CanDatabase, FrameParser
+from ecu.config import ConfigError
 from ecu.supervision import ControllerState
 from ecu.tactical import TacticalState
 from ecu.vehicle_config import load_vehicle
-from hil_tests.checks import CheckResult, evaluate, parse_sections
+from hil_tests.checks import (
+    CheckResult,
+    ChecksSection,
+    EcuSection,
+    MonitorLimits,
+    evaluate,
+    evaluate_faults,
+    parse_sections,
+)
 from hil_tests.kpi import Geometry, compute_kpis, read_run_log
+from plant_sim.faults import ProcessFault
 from plant_sim.scenario import Scenario, load_scenario
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
@@ -124,11 +143,105 @@ def _terminate(procs: dict[str, subprocess.Popen], sig: int = signal.SIGTERM, wa
             p.wait()
 
 
+def _continue(p: subprocess.Popen | None) -> None:
+    """SIGCONT a (possibly stopped) child: a stopped process cannot act on SIGTERM."""
+    if p is not None and p.poll() is None:
+        try:
+            p.send_signal(signal.SIGCONT)
+        except ProcessLookupError:
+            pass
+
+
+_BUSY_LOOP = (
+    "import signal, sys; signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))\nwhile True: pass"
+)
+
+
+class _ProcessFaults:
+    """Does the scenario's process faults on the ECU the runner started, at their simulated
+    times; keeps a record of what it did (with the wall and simulated time of each action)."""
+
+    def __init__(self, faults: list[ProcessFault], start_ecu, procs, files, out_dir: Path):
+        self.pending = sorted(faults, key=lambda f: f.at_s)
+        self.start_ecu = start_ecu
+        self.procs = procs
+        self.files = files
+        self.out_dir = out_dir
+        self.timers: list[tuple[float, str, ProcessFault]] = []  # (monotonic due, action, fault)
+        self.load: list[subprocess.Popen] = []
+        self.killed: list[subprocess.Popen] = []
+        self.events: list[dict] = []
+        self.restarts = 0
+
+    def _log(self, action: str, sim_t: float, **kw) -> None:
+        self.events.append(
+            {"action": action, "sim_time_s": round(sim_t, 3), "wall_time_s": time.time(), **kw}
+        )
+
+    def poll(self, sim_t: float) -> None:
+        now = time.monotonic()
+        while self.pending and sim_t >= self.pending[0].at_s:
+            f = self.pending.pop(0)
+            ecu = self.procs.get("ecu")
+            if f.kind == "stall" and ecu is not None:
+                ecu.send_signal(signal.SIGSTOP)
+                self._log("SIGSTOP", sim_t, pid=ecu.pid)
+                self.timers.append((now + f.duration_s, "SIGCONT", f))
+            elif f.kind == "kill_restart" and ecu is not None:
+                ecu.send_signal(signal.SIGKILL)
+                ecu.wait()
+                self.killed.append(ecu)
+                self._log("SIGKILL", sim_t, pid=ecu.pid)
+                self.timers.append((now + f.duration_s, "restart", f))
+            elif f.kind == "cpu_load":
+                for _ in range(f.processes):
+                    self.load.append(
+                        subprocess.Popen(
+                            [sys.executable, "-c", _BUSY_LOOP],
+                            stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL,
+                        )  # fmt: skip
+                    )
+                self._log("cpu_load_start", sim_t, pids=[p.pid for p in self.load])
+                self.timers.append((now + f.duration_s, "cpu_load_end", f))
+        due = [x for x in self.timers if x[0] <= now]
+        self.timers = [x for x in self.timers if x[0] > now]
+        for _, action, _f in due:
+            if action == "SIGCONT":
+                _continue(self.procs.get("ecu"))
+                self._log("SIGCONT", sim_t)
+            elif action == "restart":
+                self.restarts += 1
+                self.procs["ecu"] = self.start_ecu(f"ecu-restart{self.restarts}")
+                self._log("restart", sim_t, pid=self.procs["ecu"].pid)
+            elif action == "cpu_load_end":
+                self.end_load()
+                self._log("cpu_load_end", sim_t)
+
+    def end_load(self) -> None:
+        _terminate({str(p.pid): p for p in self.load}, wait_s=2.0)
+        self.load.clear()
+
+    def cleanup(self) -> None:
+        """Continue a stopped ECU and end the load processes (always, also on failure)."""
+        _continue(self.procs.get("ecu"))
+        self.end_load()
+
+
+def scenario_sections(path: Path, sc: Scenario) -> tuple[EcuSection, ChecksSection]:
+    """The scenario's validated ``ecu`` and ``checks`` sections; errors name the file."""
+    try:
+        return parse_sections(sc.ecu, sc.checks)
+    except ConfigError as exc:
+        raise ConfigError(str(exc), source=path) from None
+
+
 def run_scenario(
     scenario: str | Path,
     out_dir: Path,
     *,
-    mode: Literal["lockstep", "realtime"] = "lockstep",
+    mode: Literal["lockstep", "realtime"] | None = None,
     bus_spec: str = DEFAULT_BUS_SPEC,
     quiet: bool = False,
     figures: bool = True,
@@ -136,20 +249,35 @@ def run_scenario(
     timeout_s: float | None = None,
     logger: Literal["canlog", "candump"] = "canlog",
 ) -> RunResult:
-    """Run one scenario (inside the bus's namespace already) and judge it from its log."""
+    """Run one scenario (inside the bus's namespace already) and judge it from its log.
+
+    ``mode`` None: the mode the scenario's faults ask for (lockstep without faults). A scenario
+    whose faults need realtime (process faults, floods) always runs in realtime.
+    """
     path = scenario_path(str(scenario))
     sc = load_scenario(path)
-    ecu_sec, checks = parse_sections(sc.ecu, sc.checks)
+    ecu_sec, checks = scenario_sections(path, sc)
+    faults = sc.faults
+    if faults.mode is not None and mode != faults.mode:
+        if mode is not None and not quiet:
+            print(f"hil: {sc.name}: its faults run in {faults.mode} mode", file=sys.stderr)
+        mode = faults.mode
+    mode = mode or "lockstep"
     out_dir.mkdir(parents=True, exist_ok=True)
     log = out_dir / "candump.log"
     ready = out_dir / ".logger-ready"
     ready.unlink(missing_ok=True)
+    logger_stats = out_dir / "logger-stats.json"
+    injector_stats = out_dir / "injector-stats.json"
+    for f in (logger_stats, injector_stats):
+        f.unlink(missing_ok=True)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     procs: dict[str, subprocess.Popen] = {}
     files = {name: (out_dir / f"{name}.out").open("w") for name in ("logger", "ecu", "plant")}
     progress = _Progress(bus_spec, quiet)
     interrupted = False
     failure: str | None = None
+    proc_faults: _ProcessFaults | None = None
 
     def on_signal(signum, _frame):
         nonlocal interrupted
@@ -161,6 +289,36 @@ def run_scenario(
     # the ECU under test, as on a bench where the ECU has its own processor
     bench_prio = (lambda: os.nice(10)) if mode == "realtime" else None
     t_wall = time.monotonic()
+    ecu_cmd = [_exe("ecu"), "--bus", bus_spec, "--vehicle", str(sc.vehicle_path),
+               "--map", str(sc.map_path)]  # fmt: skip
+    if mode == "lockstep":
+        ecu_cmd.append("--lockstep")
+    if ecu_sec.desired_speed_mps is not None:
+        ecu_cmd += ["--max-speed", str(ecu_sec.desired_speed_mps)]
+    if ecu_sec.lateral_accel_max_mps2 is not None:
+        ecu_cmd += ["--max-lat-accel", str(ecu_sec.lateral_accel_max_mps2)]
+    if ecu_sec.lateral_jerk_max_mps3 is not None:
+        ecu_cmd += ["--max-lat-jerk", str(ecu_sec.lateral_jerk_max_mps3)]
+    if ecu_sec.controller is not None:
+        ecu_cmd += ["--controller", ecu_sec.controller]
+    if not ecu_sec.planning:
+        ecu_cmd.append("--no-planning")
+    if not ecu_sec.overtaking:
+        ecu_cmd.append("--no-overtaking")
+    if ecu_sec.config is not None:
+        ecu_cmd += ["--config", str(Path(sc.source_dir) / ecu_sec.config)]
+    ecu_cmd += ecu_args or []
+
+    def start_ecu(name: str) -> subprocess.Popen:
+        """Start an ECU process (its output in ``NAME.out``); the caller waits if it must."""
+        files.setdefault(name, (out_dir / f"{name}.out").open("w"))
+        ecu_ready = out_dir / f".{name}-ready"
+        ecu_ready.unlink(missing_ok=True)
+        return subprocess.Popen(
+            [*ecu_cmd, "--ready-file", str(ecu_ready)], stdout=files[name],
+            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+        )  # fmt: skip
+
     try:
         clock = "lockstep" if mode == "lockstep" else "wall"
         if logger == "candump":
@@ -180,7 +338,7 @@ def run_scenario(
         else:
             procs["logger"] = subprocess.Popen(
                 [_exe("canlog"), "record", "--bus", bus_spec, "--out", str(log), "--clock", clock,
-                 "--ready-file", str(ready)],
+                 "--ready-file", str(ready), "--stats-file", str(logger_stats)],
                 stdout=files["logger"], stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                 env=env, preexec_fn=bench_prio,
             )  # fmt: skip
@@ -191,32 +349,28 @@ def run_scenario(
             if not ready.exists():
                 raise RuntimeError(f"the logger did not start (see {out_dir / 'logger.out'})")
         progress.start()
-        ecu_cmd = [_exe("ecu"), "--bus", bus_spec, "--vehicle", str(sc.vehicle_path),
-                   "--map", str(sc.map_path)]  # fmt: skip
-        if mode == "lockstep":
-            ecu_cmd.append("--lockstep")
-        if ecu_sec.desired_speed_mps is not None:
-            ecu_cmd += ["--max-speed", str(ecu_sec.desired_speed_mps)]
-        if ecu_sec.lateral_accel_max_mps2 is not None:
-            ecu_cmd += ["--max-lat-accel", str(ecu_sec.lateral_accel_max_mps2)]
-        if ecu_sec.controller is not None:
-            ecu_cmd += ["--controller", ecu_sec.controller]
-        if not ecu_sec.planning:
-            ecu_cmd.append("--no-planning")
-        if not ecu_sec.overtaking:
-            ecu_cmd.append("--no-overtaking")
-        if ecu_sec.config is not None:
-            ecu_cmd += ["--config", str(Path(sc.source_dir) / ecu_sec.config)]
-        ecu_cmd += ecu_args or []
-        ecu_ready = out_dir / ".ecu-ready"
-        ecu_ready.unlink(missing_ok=True)
-        ecu_cmd += ["--ready-file", str(ecu_ready)]
-        procs["ecu"] = subprocess.Popen(
-            ecu_cmd, stdout=files["ecu"], stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            env=env,
-        )  # fmt: skip
+        if faults.injector.needed:
+            files["injector"] = (out_dir / "injector.out").open("w")
+            inj_ready = out_dir / ".injector-ready"
+            inj_ready.unlink(missing_ok=True)
+            procs["injector"] = subprocess.Popen(
+                [sys.executable, "-m", "hil_tests.injector", "--scenario", str(path),
+                 "--bus", bus_spec, "--stats-file", str(injector_stats),
+                 "--ready-file", str(inj_ready)],
+                stdout=files["injector"], stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                env=env,
+            )  # fmt: skip
+            deadline = time.monotonic() + 60.0
+            while not inj_ready.exists():
+                if procs["injector"].poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError(
+                        f"the injector did not start (see {out_dir / 'injector.out'})"
+                    )
+                time.sleep(0.01)
+        procs["ecu"] = start_ecu("ecu")
         # the plant starts only once the ECU listens: it then sees every frame from step 0,
         # and a lockstep log holds nothing that depends on start-up timing
+        ecu_ready = out_dir / ".ecu-ready"
         deadline = time.monotonic() + 120.0
         while not ecu_ready.exists():
             if procs["ecu"].poll() is not None:
@@ -230,18 +384,25 @@ def run_scenario(
             preexec_fn=bench_prio,
         )  # fmt: skip
         limit = timeout_s if timeout_s is not None else 120.0 + 20.0 * sc.duration_s
-        try:
-            procs["plant"].wait(timeout=limit)
-        except subprocess.TimeoutExpired:
-            raise RuntimeError(f"the scenario did not finish within {limit:.0f} s") from None
+        end = time.monotonic() + limit
+        if faults.process:
+            proc_faults = _ProcessFaults(faults.process, start_ecu, procs, files, out_dir)
+        while procs["plant"].poll() is None:
+            if time.monotonic() > end:
+                raise RuntimeError(f"the scenario did not finish within {limit:.0f} s")
+            if proc_faults is not None:
+                proc_faults.poll(progress.sim_time_s)
+            time.sleep(0.002 if proc_faults is not None else 0.05)
     except KeyboardInterrupt:
         interrupted = True
     except RuntimeError as exc:
         failure = str(exc)
         print(f"hil: {failure}", file=sys.stderr)
     finally:
+        if proc_faults is not None:
+            proc_faults.cleanup()
         # the ECU first (its final disengage frame is logged), then the logger drains
-        _terminate({k: v for k, v in procs.items() if k in ("ecu", "plant")})
+        _terminate({k: v for k, v in procs.items() if k in ("ecu", "plant", "injector")})
         time.sleep(0.2)
         _terminate({k: v for k, v in procs.items() if k == "logger"}, signal.SIGINT)
         progress.stop_event.set()
@@ -251,9 +412,21 @@ def run_scenario(
             signal.signal(s, h)
     wall_s = time.monotonic() - t_wall
     codes = {k: p.returncode for k, p in procs.items()}
+    if proc_faults is not None:
+        codes.update({f"ecu_killed{i}": p.returncode for i, p in enumerate(proc_faults.killed)})
     report = build_report(sc, path, log, mode, wall_s, codes, checks)
     report["interrupted"] = interrupted
     report["failure"] = failure
+    if proc_faults is not None:
+        report["process_fault_actions"] = proc_faults.events
+    accounting = frame_accounting(out_dir, procs, proc_faults)
+    if accounting is not None:
+        report["frame_accounting"] = accounting
+        report["checks"].append(
+            CheckResult("frames_accounted", accounting["logged"], accounting["sent"],
+                        accounting["complete"]).as_dict()
+        )  # fmt: skip
+        report["passed"] = report["passed"] and accounting["complete"]
     if interrupted or failure:
         report["passed"] = False
     (out_dir / "report.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
@@ -270,6 +443,77 @@ def run_scenario(
             print(f"hil: figures skipped ({exc}); install matplotlib", file=sys.stderr)
     results = [CheckResult(**c) for c in report["checks"]]
     return RunResult(report["passed"], out_dir, report, results, codes)
+
+
+def _last_json(path: Path, key: str) -> dict | None:
+    """The last JSON line of a process's output that has ``key``."""
+    if not path.exists():
+        return None
+    found = None
+    for line in path.read_text(errors="replace").splitlines():
+        line = line.strip()
+        if line.startswith("{") and f'"{key}"' in line:
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if key in rec:
+                found = rec
+    return found
+
+
+def frame_accounting(out_dir: Path, procs: dict, proc_faults) -> dict | None:
+    """Frames each sender reports having sent against the frames in the log (and the logger's
+    own loss report). None when a sender cannot report (a killed ECU) or the logger is not
+    ``canlog record``."""
+    if proc_faults is not None and proc_faults.killed:
+        return None
+    stats_file = out_dir / "logger-stats.json"
+    if not stats_file.exists():
+        return None
+    logger = json.loads(stats_file.read_text())
+    sent: dict[str, int | None] = {}
+    plant = _last_json(out_dir / "plant.out", "plant")
+    sent["plant"] = plant.get("frames_sent") if plant else None
+    names = [n for n in procs if n.startswith("ecu")]
+    for n in names:
+        rec = _last_json(out_dir / f"{n}.out", "event")
+        rec = rec if rec and rec.get("event") == "frames_sent" else None
+        sent[n] = rec.get("count") if rec else None
+    if "injector" in procs:
+        inj_file = out_dir / "injector-stats.json"
+        sent["injector"] = (
+            json.loads(inj_file.read_text())["frames_sent"] if inj_file.exists() else None
+        )
+    if any(v is None for v in sent.values()):
+        return {"sent_by": sent, "logger": logger, "sent": None, "logged": logger["frames"],
+                "complete": False, "why": "a sender did not report its count"}  # fmt: skip
+    total = int(sum(v for v in sent.values() if v is not None))
+    lost = (logger.get("kernel_drops") or 0) + (logger.get("undecodable") or 0)
+    return {
+        "sent_by": sent,
+        "sent": total,
+        "logged": logger["frames"],
+        "logger": logger,
+        "complete": total == logger["frames"] and lost == 0,
+    }
+
+
+def monitor_limits() -> MonitorLimits:
+    """The output monitor's limits from the ECU's control calibration (never duplicated)."""
+    import math
+
+    from ecu.control_config import load_control_config
+    from ecu.ecu_config import DEFAULT_ECU_CONFIG, load_ecu_config
+
+    cfg = load_ecu_config(DEFAULT_ECU_CONFIG)
+    ctrl = load_control_config(cfg.path(cfg.control_config))
+    m = ctrl.monitor
+    return MonitorLimits(
+        steer_wheel_angle_max_rad=math.radians(m.steer_wheel_angle_max_deg),
+        steer_step_max_rad=math.radians(m.steer_wheel_rate_max_degps) * cfg.loop.cycle_time_s,
+        cycle_time_s=cfg.loop.cycle_time_s,
+    )
 
 
 def geometry_of(sc: Scenario) -> Geometry:
@@ -289,12 +533,14 @@ def judge_log(log: Path, scenario: str | Path, *, realtime: bool | None = None) 
     """
     path = scenario_path(str(scenario))
     sc = load_scenario(path)
-    _, checks = parse_sections(sc.ecu, sc.checks)
+    _, checks = scenario_sections(path, sc)
     run = read_run_log(log)
     kpis = compute_kpis(run, geometry_of(sc))
     if realtime is None:
         realtime = bool(len(run.get("ADAS_Status")) and kpis["cycle_compute_ms"]["p50"] > 0)
     results = evaluate(kpis, checks, realtime=realtime)
+    fault_results, reactions = _fault_checks(run, checks)
+    results += fault_results
     results.append(
         CheckResult("ran_to_the_end", kpis["duration_s"], sc.duration_s,
                     kpis["duration_s"] >= sc.duration_s - 0.1)
@@ -304,18 +550,44 @@ def judge_log(log: Path, scenario: str | Path, *, realtime: bool | None = None) 
         "log": str(log),
         "passed": all(r.passed for r in results),
         "checks": [r.as_dict() for r in results],
+        "reactions": reactions,
         **kpis,
     }
+
+
+def _fault_checks(run, checks: ChecksSection) -> tuple[list[CheckResult], list[dict]]:
+    needs_monitor = checks.steer_within_monitor or checks.max_status_frames_per_cycle is not None
+    return evaluate_faults(run, checks, monitor_limits() if needs_monitor else None)
+
+
+def _exit_codes_ok(codes: dict[str, int | None]) -> bool:
+    """Every process ended by the runner's SIGTERM exits 0; an ECU the scenario killed shows
+    SIGKILL and nothing else (it never died from its input)."""
+    for name, code in codes.items():
+        if name == "logger":
+            continue
+        if name.startswith("ecu_killed"):
+            if code != -signal.SIGKILL:
+                return False
+        elif name == "ecu" or name.startswith("ecu-"):
+            if code not in (0, None):
+                return False
+        elif code != 0:
+            return False
+    return True
 
 
 def build_report(sc, path, log, mode, wall_s, codes, checks) -> dict:
     run = read_run_log(log)
     kpis = compute_kpis(run, geometry_of(sc))
     results = evaluate(kpis, checks, realtime=(mode == "realtime"))
-    ecu_ok = codes.get("ecu") in (0, None)
-    plant_ok = codes.get("plant") == 0
-    results.append(CheckResult("processes_exited_cleanly", codes, {"ecu": 0, "plant": 0},
-                               ecu_ok and plant_ok))  # fmt: skip
+    fault_results, reactions = _fault_checks(run, checks)
+    results += fault_results
+    want = {
+        k: (-signal.SIGKILL if k.startswith("ecu_killed") else 0) for k in codes if k != "logger"
+    }
+    results.append(CheckResult("processes_exited_cleanly", codes, want,
+                               "plant" in codes and _exit_codes_ok(codes)))  # fmt: skip
     results.append(
         CheckResult("ran_to_the_end", kpis["duration_s"], sc.duration_s,
                     kpis["duration_s"] >= sc.duration_s - 0.1)
@@ -328,6 +600,7 @@ def build_report(sc, path, log, mode, wall_s, codes, checks) -> dict:
         "mode": mode,
         "passed": passed,
         "checks": [r.as_dict() for r in results],
+        "reactions": reactions,
         **kpis,
         "wall_time_s": wall_s,
         "real_time_factor": kpis["duration_s"] / wall_s if wall_s > 0 else None,

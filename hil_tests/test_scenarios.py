@@ -63,17 +63,13 @@ def test_t4_overtaking_lockstep_end_to_end(tmp_path):
     assert again["max_abs_ay_mps2"] == report["max_abs_ay_mps2"]
 
 
-KNOWN_FAILURES = {
-    # The path QP falls back (OSQP does not converge) for more than 25 cycles in the R = 60 m
-    # arc of this road, so the ECU makes a safe stop there and resumes: collision- and
-    # departure-free, but not the uninterrupted lane keeping the scenario asks for.
-    "clothoid_road": "path QP fallbacks in the R = 60 m arc lead to a SAFE_STOP (open)",
-}
+KNOWN_FAILURES: dict[str, str] = {}  # scenario -> reason (xfail)
 
 
 def _params():
     for n in list_scenarios():
-        if n == "t4_overtake_straight":
+        # T4 has its own end-to-end test; the fault scenarios run in hil_tests/test_faults.py
+        if n == "t4_overtake_straight" or n.startswith("fault_"):
             continue
         marks = (
             [pytest.mark.xfail(reason=KNOWN_FAILURES[n], strict=False)]
@@ -102,12 +98,6 @@ def test_lockstep_runs_are_bit_identical(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="open: realtime T4 on a shared 2-core machine still shows occasional ECU cycle "
-    "overruns (compute max ~20-30 ms against the 20 ms period, p99 ~10 ms) and the return "
-    "manoeuvre can overshoot the original lane at its end",
-    strict=False,
-)
 def test_t4_realtime_no_deadline_misses_and_command_jitter(tmp_path):
     rc, report, out = hil_run("t4_overtake_straight", tmp_path, "--realtime", "--no-figures")
     assert report, out
@@ -116,9 +106,11 @@ def test_t4_realtime_no_deadline_misses_and_command_jitter(tmp_path):
     assert report["tactical_sequence"][:4] == [
         "FOLLOW", "LANE_CHANGE", "LANE_KEEP_PASS", "RETURN_BACK",
     ]  # fmt: skip
-    # Not asserted here: the scenario's full check list. In realtime the return manoeuvre
-    # can overshoot the original lane at its end (the command latency is one cycle longer
-    # than in lockstep); see the closing notes. The lockstep suite asserts every check.
+    # Not asserted here: the scenario's full check list, made for lockstep (in realtime the
+    # plant's gear shifts land between commands: ax peaks ~2.1 against the 2.0 bound). The
+    # lockstep suite asserts every check; this test asserts what only realtime can show.
+    assert report["max_abs_lateral_error_m"] < 0.3
+    assert not report["road_departure"]
     # command frames from the log: 20 ms period, jitter judged on the receive time stamps
     with (tmp_path / "candump.log").open() as fh:
         t = np.array([f.timestamp for f in iter_log(fh, []) if f.frame_id == 0x0A0])

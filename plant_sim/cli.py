@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from dbc.bus import DEFAULT_BUS_SPEC, BusSpecError, open_bus
-from dbc.cli_util import parse_cli
+from dbc.cli_util import ignore_late_stop_signals, parse_cli
 from ecu.config import ConfigError
 
 
@@ -59,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         bus.shutdown()
     print(node.summary(), flush=True)
+    ignore_late_stop_signals()
     return 0
 
 

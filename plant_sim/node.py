@@ -15,6 +15,11 @@ node does what a vehicle gateway does: it holds the steering request, ramps driv
 and brakes at 2 m/s² to standstill (:meth:`Simulation.safe_stop_commands`), and reports it
 (``SIM_Status.CmdTimeout``). Before the ECU engages the first time, the node's own cruise
 control holds the scenario's initial speed in lane (the "driver" who hands over).
+
+The scenario's frame faults (``faults.frames``, :class:`plant_sim.faults.FrameFaultLayer`) sit
+in the transmit path: every frame passes the layer, which may drop, delay, duplicate, reorder or
+corrupt it, on simulated time (so a lockstep run with frame faults stays reproducible).
+``frames_sent`` counts what actually went on the bus.
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ import can
 
 from dbc.codec import CanDatabase, FramePacker, FrameParser
 from dbc.schedule import TxSchedule
+from plant_sim.faults import FrameFaultLayer
 from plant_sim.sim import ActuatorCommands, Simulation
 
 Mode = Literal["lockstep", "realtime"]
@@ -49,6 +55,7 @@ class NodeStats:
     engaged_at_s: float | None = None
     realtime_late_steps: int = 0
     rejected: dict[str, int] = field(default_factory=dict)
+    fault_actions: dict[str, int] = field(default_factory=dict)
 
 
 class PlantNode:
@@ -83,6 +90,8 @@ class PlantNode:
         cmd_cycle = self.db.specs["ADAS_SteerCmd"].cycle_time_s
         self.command_timeout_s = command_timeout_factor * cmd_cycle
         self.stats = NodeStats()
+        self.faults = FrameFaultLayer(sim.scenario.faults.frames)
+        self._tick_s = 0.0
         self._steer: dict | None = None
         self._torque: dict | None = None
         self._steer_t = -math.inf
@@ -199,10 +208,21 @@ class PlantNode:
 
     # ------------------------------------------------------------------ transmit
     def _send(self, name: str, values: dict) -> None:
-        self.bus.send(self.packer.encode(name, values))
-        self.stats.frames_sent += 1
+        frame = self.packer.encode(name, values)
+        if not self.faults:
+            self.bus.send(frame)
+            self.stats.frames_sent += 1
+            return
+        for f in self.faults.transmit(frame, self._tick_s):
+            self.bus.send(f)
+            self.stats.frames_sent += 1
 
     def _send_due(self, t_ms: int, step: int) -> None:
+        self._tick_s = t_ms / 1000.0
+        if self.faults:
+            for f in self.faults.release(self._tick_s):
+                self.bus.send(f)
+                self.stats.frames_sent += 1
         for spec in self.schedule.due(t_ms):
             for values in self._frames[spec.name](step):
                 self._send(spec.name, values)
@@ -380,10 +400,12 @@ class PlantNode:
                     self.stats.realtime_late_steps += 1
                 while (dt := target - time.monotonic()) > 0:
                     time.sleep(dt)
+        self._tick_s = self.stats.steps * STEP_MS / 1000.0
         self._send("SIM_Status", self._status_values(self.stats.steps, end=True))
         self.stats.collisions = sum(1 for e in self.sim.events if e.kind == "collision")
         self.stats.departures = sum(1 for e in self.sim.events if e.kind == "road_departure")
         self.stats.rejected = {f"{k[0]}:{k[1]}": v for k, v in self.parser.rejected.items()}
+        self.stats.fault_actions = dict(self.faults.stats)
         return self.stats
 
     def summary(self) -> str:
@@ -403,5 +425,6 @@ class PlantNode:
                 "departures": s.departures,
                 "realtime_late_steps": s.realtime_late_steps,
                 "rejected": s.rejected,
+                "fault_actions": s.fault_actions,
             }
         )

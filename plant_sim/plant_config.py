@@ -183,7 +183,7 @@ class GearboxParams:
             if any(d >= u for u, d in zip(up, dn, strict=True)):
                 raise ConfigError(
                     f"row {i}: downshift speed must be below the upshift speed (hysteresis)",
-                    "downshift_speed_kph",
+                    field_path="downshift_speed_kph",
                 )
         for name, tab in (
             ("upshift_speed_kph", self.upshift_speed_kph),

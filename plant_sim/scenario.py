@@ -2,8 +2,9 @@
 
 A scenario names a map file and a vehicle file (paths relative to the scenario file), the run
 duration, the host's initial state, the scripted traffic, an optional friction override and
-the sensor options (noise and latency off by default, one seed). The sections owned by the ECU
-and the HIL runner (``ecu``, ``checks``, ``faults``) are kept as parsed mappings.
+the sensor options (noise and latency off by default, one seed) and the fault injection
+(``faults``, validated by :mod:`plant_sim.faults`). The sections owned by the ECU and the HIL
+runner (``ecu``, ``checks``) are kept as parsed mappings.
 
 Example::
 
@@ -30,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from ecu.config import ConfigError, load_dataclass, rng
+from plant_sim.faults import FaultsSection
 
 __all__ = [
     "HostInit",
@@ -185,7 +187,7 @@ class Scenario:
     sensors: SensorOptions = field(default_factory=SensorOptions)
     ecu: dict[str, Any] = field(default_factory=dict)
     checks: dict[str, Any] = field(default_factory=dict)
-    faults: dict[str, Any] = field(default_factory=dict)
+    faults: FaultsSection = field(default_factory=FaultsSection)
     source_dir: str = ""
     """Directory the relative paths are resolved against (set by :func:`load_scenario`)."""
 
@@ -215,9 +217,15 @@ def load_scenario(path: str | Path) -> Scenario:
 
     sc = dataclasses.replace(sc, source_dir=str(p.resolve().parent))
     for attr in ("map_path", "vehicle_path"):
-        if not getattr(sc, attr).is_file():
+        target = getattr(sc, attr)
+        try:
+            found, why = target.is_file(), ""
+        except OSError as exc:  # e.g. a name too long for the file system
+            found, why = False, f" ({exc.strerror or exc})"
+        if not found:
+            shown = str(target) if len(str(target)) <= 200 else f"{str(target)[:200]}..."
             raise ConfigError(
-                f"file not found: {getattr(sc, attr)}",
+                f"file not found: {shown}{why}",
                 source=p,
                 field_path=attr.removesuffix("_path"),
             )

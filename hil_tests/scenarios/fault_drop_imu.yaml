@@ -1,0 +1,22 @@
+# Fault injection (docs/faults.md): one IMU_Data frame in three dropped from 5 s (skipped alive counters)
+name: fault_drop_imu
+description: one IMU_Data frame in three dropped from 5 s (skipped alive counters)
+map: ../../config/maps/t4_straight.yaml
+vehicle: ../../config/vehicles/e_class_sedan.yaml
+duration_s: 12
+host: {station_m: 10.0, lane: 0, speed_mps: 20.0}
+ecu:
+  desired_speed_mps: 20.0
+faults:
+  mode: lockstep
+  frames:
+    - {kind: drop, messages: [IMU_Data], from_s: 5.0, every_nth: 3}
+checks:
+  allowed_controller_states: ['OFF', ACTIVE, SAFE_STOP]
+  required_controller_states: [SAFE_STOP]
+  reactions:
+    - {onset_s: 5.0, controller_states: [SAFE_STOP], fault_code: INPUT_E2E, within_s: 0.2}
+  diag_counters: {RxCounterErrors: {min: 5}}
+  e2e_errors: {max: 1000}
+  ax_min_mps2: {min: -3.0}
+  steer_within_monitor: true
