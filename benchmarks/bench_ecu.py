@@ -7,7 +7,15 @@ tactical, ACC, planning hand-off, MPC, monitor, actuation, transmit; the planner
 in its worker process as in the product). Reports median / p99 / max and the cycles that would
 have missed a 20 ms deadline, as JSON and a text table.
 
-    python benchmarks/bench_ecu.py [--log LOG] [--runs 3]
+    python benchmarks/bench_ecu.py [--log LOG] [--runs 3] [--scenario NAME] [--json-only]
+
+Also reported: the same figures per stage (``ecu.app.CYCLE_STAGES``: rx, tactical, planning
+hand-off, control, tx, from ``EcuApp.stats.stage_s``), the receive-side decode time
+(``rx_decode``: in lockstep every frame is decoded as it arrives, before the cycle it feeds,
+so it is timed around ``RxLayer.handle`` and added here; in realtime it is inside the cycle),
+and the planner worker's own compute time per plan. ``--scenario`` takes the ECU's arguments
+from a bundled scenario's ``ecu`` section (as ``hil run`` passes them) instead of the
+reference's JSON, for a log recorded from that scenario.
 
 Goal (issue): p99 <= 5 ms, max <= 10 ms, zero misses over a full scenario on this machine.
 """
@@ -31,7 +39,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from dbc.codec import CanDatabase  # noqa: E402
-from ecu.app import EcuApp, Overrides  # noqa: E402
+from ecu.app import CYCLE_STAGES, EcuApp, Overrides  # noqa: E402
 from ecu.ecu_config import load_ecu_config  # noqa: E402
 from ecu.replay import ReplayBus, read_frames  # noqa: E402
 from ecu.road import load_road  # noqa: E402
@@ -45,10 +53,137 @@ class _TimedApp(EcuApp):
     def __init__(self, *a, **kw) -> None:
         super().__init__(*a, **kw)
         self.cycle_times_s: list[float] = []
+        self.stage_times_s: dict[str, list[float]] = {k: [] for k in CYCLE_STAGES}
+        self.decode_times_s: list[float] = []
+        self.qp_solve_times_s: list[float] = []
+        self._decode_s = 0.0
+        handle = self.rx.handle
+        timer = self.timer
+
+        def timed_handle(*args, **kwargs):
+            t0 = timer()
+            try:
+                return handle(*args, **kwargs)
+            finally:
+                self._decode_s += timer() - t0
+
+        self.rx.handle = timed_handle
 
     def cycle(self, now_s: float, step_echo: int, t_start: float) -> None:
         super().cycle(now_s, step_echo, t_start)
         self.cycle_times_s.append(self.stats.compute_s)
+        for k in CYCLE_STAGES:
+            self.stage_times_s[k].append(self.stats.stage_s.get(k, 0.0))
+        self.decode_times_s.append(self._decode_s)  # frames decoded since the last cycle
+        self._decode_s = 0.0
+        self.qp_solve_times_s.append(self.stats.qp_solve_s)
+
+
+def scenario_ecu_args(name: str) -> list[str]:
+    """The ECU's arguments for a bundled scenario, as ``hil run`` derives them."""
+    from hil_tests.checks import parse_sections
+    from hil_tests.runner import scenario_path
+    from plant_sim.scenario import load_scenario
+
+    sc = load_scenario(scenario_path(name))
+    ecu, _ = parse_sections(sc.ecu, sc.checks)
+    args = ["--map", str(Path(sc.map_path).resolve())]
+    if ecu.desired_speed_mps is not None:
+        args += ["--max-speed", str(ecu.desired_speed_mps)]
+    if ecu.lateral_accel_max_mps2 is not None:
+        args += ["--max-lat-accel", str(ecu.lateral_accel_max_mps2)]
+    if ecu.controller is not None:
+        args += ["--controller", ecu.controller]
+    if not ecu.planning:
+        args.append("--no-planning")
+    if not ecu.overtaking:
+        args.append("--no-overtaking")
+    if ecu.config is not None:
+        args += ["--config", str((Path(sc.source_dir) / ecu.config).resolve())]
+    return args
+
+
+def _parse_ecu_args(args: list[str]) -> dict[str, str | bool]:
+    flags = {"--no-planning", "--no-overtaking"}
+    opt: dict[str, str | bool] = {}
+    i = 0
+    while i < len(args):
+        if args[i] in flags:
+            opt[args[i]] = True
+            i += 1
+        else:
+            opt[args[i]] = args[i + 1]
+            i += 2
+    return opt
+
+
+def _float_or_none(v: str | bool | None) -> float | None:
+    return None if v is None else float(v)
+
+
+def _summary(values_s) -> dict[str, float]:
+    ms = np.asarray(values_s, dtype=float) * 1e3
+    return {
+        "p50": float(np.median(ms)),
+        "p99": float(np.percentile(ms, 99)),
+        "max": float(ms.max()),
+        "mean": float(ms.mean()),
+        "n": int(ms.size),
+    }
+
+
+def run_detailed(log: Path, meta: dict, max_seconds: float | None = None) -> dict[str, list]:
+    """One replay of ``log``; per-cycle times [s] of the cycle, each stage, the rx decode and
+    the MPC's QP solve, and the planner worker's compute time per plan (first cycle dropped:
+    it builds the MPC)."""
+    frames, _ = read_frames(log)
+    if max_seconds is not None:
+        frames = [f for f in frames if f.timestamp <= max_seconds]
+    own = {s.frame_id for s in CanDatabase().messages_sent_by("ADAS_ECU")}
+    opt = _parse_ecu_args(list(meta["ecu_args"]))
+    config = opt.get("--config")
+    bus = ReplayBus(frames, own)
+    try:
+        app = _TimedApp(
+            load_ecu_config(REPO / config) if isinstance(config, str) else load_ecu_config(),
+            load_vehicle(REPO / "config/vehicles/e_class_sedan.yaml"),
+            load_road(REPO / str(opt["--map"])),
+            bus,
+            lockstep=True,
+            overrides=Overrides(  # absent: the calibration's value, as ``ecu`` does
+                desired_speed_mps=_float_or_none(opt.get("--max-speed")),
+                lateral_accel_max_mps2=_float_or_none(opt.get("--max-lat-accel")),
+                controller=opt.get("--controller"),  # type: ignore[arg-type]
+                planning=not opt.get("--no-planning", False),
+                overtaking=not opt.get("--no-overtaking", False),
+            ),
+            log=io.StringIO(),
+        )
+        app.run()
+    finally:
+        bus.shutdown()
+    import gc
+
+    gc.enable()
+    gc.unfreeze()
+    # the replay must be the recorded run: the ECU's frames as recorded, over the frames both
+    # hold (a cut log ends with a sync whose answer it lacks; the replay ends with the
+    # shutdown's disengage frames)
+    recorded = [(f.frame_id, bytes(f.data)) for f in frames if f.frame_id in own]
+    replayed = [(m.arbitration_id, bytes(m.data)) for m in bus.sent][:-3]
+    mismatch = next(
+        (i for i, (a, b) in enumerate(zip(recorded, replayed, strict=False)) if a != b), None
+    )
+    return {
+        "first_mismatching_ecu_frame": mismatch,
+        "cycle": app.cycle_times_s[1:],
+        "stages": {k: v[1:] for k, v in app.stage_times_s.items()},
+        "rx_decode": app.decode_times_s[1:],
+        "qp_solve": app.qp_solve_times_s[1:],
+        "plan": list(app.planner.stats.compute_times_s),
+        "deadline_misses": app.stats.deadline_misses,
+        "fallback_cycles": app.stats.fallback_cycles,
+    }
 
 
 def run_once(log: Path, meta: dict) -> np.ndarray:
@@ -84,12 +219,24 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--log", type=Path, default=REFERENCE_DIR / f"{SCENARIO}.log.gz")
     p.add_argument("--runs", type=int, default=3)
+    p.add_argument(
+        "--scenario", default=None,
+        help="take the ECU's arguments from this bundled scenario (default: the reference's)",
+    )  # fmt: skip
+    p.add_argument("--max-seconds", type=float, default=None, help="replay only this much")
+    p.add_argument("--json-only", action="store_true", help="print only the JSON document")
     args = p.parse_args(argv)
-    meta = json.loads((REFERENCE_DIR / f"{SCENARIO}.json").read_text())
+    if args.scenario is not None:
+        meta = {"scenario": args.scenario, "ecu_args": scenario_ecu_args(args.scenario)}
+    else:
+        meta = json.loads((REFERENCE_DIR / f"{SCENARIO}.json").read_text())
     runs = []
+    details = []
     t0 = time.perf_counter()
     for _ in range(args.runs):
-        runs.append(run_once(args.log, meta))
+        d = run_detailed(args.log, meta, args.max_seconds)
+        details.append(d)
+        runs.append(np.asarray(d["cycle"]) * 1e3)
     ms = np.concatenate(runs)
     result = {
         "log": str(args.log),
@@ -106,12 +253,39 @@ def main(argv: list[str] | None = None) -> int:
         "wall_s": time.perf_counter() - t0,
         "goal": {"p99_ms": 5.0, "max_ms": 10.0, "misses": 0},
     }
+    rx_decode = np.concatenate([d["rx_decode"] for d in details])
+    stages = {k: np.concatenate([d["stages"][k] for d in details]) for k in details[0]["stages"]}
+    result["scenario"] = meta.get("scenario")
+    result["ecu_args"] = list(meta["ecu_args"])
+    result["stages_ms"] = {
+        "rx_decode": _summary(rx_decode),
+        **{k: _summary(v) for k, v in stages.items()},
+    }
+    result["cycle_with_rx_decode_ms"] = _summary(ms / 1e3 + rx_decode)
+    result["mpc_qp_solve_ms"] = _summary(np.concatenate([d["qp_solve"] for d in details]))
+    plans = np.concatenate([d["plan"] for d in details])
+    result["planner_compute_ms"] = _summary(plans) if plans.size else None
+    result["fallback_cycles"] = int(sum(d["fallback_cycles"] for d in details))
+    result["replay_matches_recording"] = all(
+        d["first_mismatching_ecu_frame"] is None for d in details
+    )
+    result["first_mismatching_ecu_frame"] = [d["first_mismatching_ecu_frame"] for d in details]
     print(json.dumps(result, indent=2))
+    if args.json_only:
+        return 0
     c = result["cycle_compute_ms"]
     print(
         f"\nECU cycle over {ms.size} cycles: p50 {c['p50']:.2f} ms, p99 {c['p99']:.2f} ms, "
         f"max {c['max']:.2f} ms; > 20 ms: {result['deadline_misses_20ms']}"
     )
+    for k, v in result["stages_ms"].items():
+        print(f"  {k:<10} p50 {v['p50']:6.3f}  p99 {v['p99']:6.3f}  max {v['max']:6.3f} ms")
+    if result["planner_compute_ms"] is not None:
+        v = result["planner_compute_ms"]
+        print(
+            f"  planner (worker process, per plan, {v['n']} plans): p50 {v['p50']:.2f}  "
+            f"p99 {v['p99']:.2f}  max {v['max']:.2f} ms"
+        )
     return 0
 
 

@@ -40,6 +40,7 @@ def stats(samples_s: list[float], scale: float = 1e3) -> dict[str, float]:
         "median": float(np.median(a)),
         "p99": float(np.percentile(a, 99)),
         "max": float(np.max(a)),
+        "mean": float(np.mean(a)),
     }
 
 
@@ -388,14 +389,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json-only", action="store_true")
     names = ("road", "path_qp", "speed", "planner", "gil", "control_jitter")
     ap.add_argument("--sections", default=",".join(names), help="comma-separated subset")
+    ap.add_argument("--path-n", default="100,200,400", help="path QP interval counts")
+    ap.add_argument("--speed-points", default="100,300", help="speed planning point counts")
     args = ap.parse_args(argv)
     q = args.quick
+    path_n = [int(v) for v in args.path_n.split(",") if v.strip()]
+    speed_points = [int(v) for v in args.speed_points.split(",") if v.strip()]
     cfg = load_planning_config(PLANNING)
     setup = PlannerSetup.from_files(MAPS / "t3_bend90.yaml", PLANNING, VEHICLE)
     jobs = {
         "road": lambda: bench_road(2000 if q else 20000),
-        "path_qp": lambda: bench_path(cfg, [100, 200, 400], 1 if q else 3),
-        "speed": lambda: bench_speed(cfg, [100, 300], 1 if q else 3),
+        "path_qp": lambda: bench_path(cfg, path_n, 1 if q else 3),
+        "speed": lambda: bench_speed(cfg, speed_points, 1 if q else 3),
         "planner": lambda: bench_planner(setup, 100 if q else 400),
         "gil": lambda: bench_gil(setup, 3),
         "control_jitter": lambda: {
