@@ -110,6 +110,11 @@ class EcuApp:
         self.cfg = config
         self.timer = timer
         """Measures each cycle's compute time (injected in tests: no wall-clock thresholds)."""
+        self._latency_s = 0.0 if lockstep else config.loop.actuation_latency_s
+        """Measurement-to-actuation time the MPC compensates (lockstep: none, by protocol)."""
+        self._clock: MonotonicClock | None = None
+        self._tx_at_s: float | None = None
+        """Realtime: the monotonic time at which this cycle's frames are sent."""
         self.vehicle = vehicle
         self.road = road
         self.bus = bus
@@ -488,13 +493,13 @@ class EcuApp:
             self._engaged = engaged
             if engaged:
                 plan = self._stop_plan(st, pose) if ctrl == ControllerState.SAFE_STOP else self.plan
-                out = self.controller.step(st, plan)
+                out = self.controller.step(st, plan, latency_s=self._latency_s)
                 out = self._standstill_hold(out, st, decision, ctrl, standstill)
             elif self.plan is not None and ctrl == ControllerState.OFF:
                 # shadow mode (as openpilot's controls run while disengaged): the MPC follows
                 # the vehicle so that engaging does not start from a cold solve (~15 ms);
                 # nothing it computes is sent
-                self.controller.step(st, self.plan)
+                self.controller.step(st, self.plan, latency_s=self._latency_s)
             t_now = self.timer()
             stage["control"], t_mark = t_now - t_mark, t_now
         else:
@@ -520,10 +525,11 @@ class EcuApp:
             deadline_miss=late,
             planner_failed=self.plan is not None and self.plan.fallback,
         )
+        held_s = self._hold_for_tx_phase()
         self._transmit(now_s, ctrl, sup.fault, decision, out)
         t_now = self.timer()
-        stage["tx"] = t_now - t_mark
-        self.stats.compute_s = t_now - t_start
+        stage["tx"] = t_now - t_mark - held_s
+        self.stats.compute_s = t_now - t_start - held_s
         self.stats.qp_solve_s = out.qp_solve_time_s if out is not None else 0.0
         self.stats.cycles += 1
         if ctrl != self._last_state or sup.fault != self._last_fault:
@@ -546,6 +552,18 @@ class EcuApp:
             self._last_tactical = decision.state
 
     # ------------------------------------------------------------------ transmit
+    def _hold_for_tx_phase(self) -> float:
+        """Realtime: wait until the cycle's transmit instant (``loop.tx_phase_s`` after its
+        start) so that the command frames keep their 20 ms period however the compute time
+        varies; work that ends later sends at once. Returns the seconds waited (not compute)."""
+        if self._tx_at_s is None or self._clock is None:
+            return 0.0
+        if self._tx_at_s <= self._clock.now():
+            return 0.0
+        t0 = self.timer()
+        self._clock.sleep_until(self._tx_at_s)
+        return self.timer() - t0
+
     def _transmit(self, now_s: float, ctrl, fault, d, out) -> None:
         enable = ctrl in (
             ControllerState.ACTIVE,
@@ -668,8 +686,11 @@ class EcuApp:
         clock = MonotonicClock()
         sched = CycleScheduler(clock, self.cfg.loop.cycle_time_s)
         t0 = sched.t0
+        self._clock = clock
+        tx_phase_s = self.cfg.loop.tx_phase_s
         while not self._stop:
             slot = sched.wait_next()
+            self._tx_at_s = slot.deadline_s + tx_phase_s if tx_phase_s > 0 else None
             t_start = self.timer()
             now_s = slot.deadline_s - t0
             if slot.skipped:

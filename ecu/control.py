@@ -19,14 +19,14 @@ output says which path produced the command.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from ecu.actuation import Actuation, ActuationFlag
 from ecu.control_config import ControlConfig, load_control_config
-from ecu.model import N_STATES, ModelParameters, S
+from ecu.model import N_STATES, ModelParameters, S, discretise
 from ecu.monitor import CommandSource, FallbackController, LimitFlag, LocalPath, OutputMonitor
 from ecu.mpc import MpcReference, MpcSolution, QpInfo, QpStatus, make_controller
 from ecu.plan import Plan
@@ -64,6 +64,20 @@ class VehicleState:
 
     def is_finite(self) -> bool:
         return bool(np.all(np.isfinite(self.model_state())))
+
+    def predicted(self, x: np.ndarray) -> VehicleState:
+        """This state with the model quantities of ``x`` (an :mod:`ecu.model` state)."""
+        return replace(
+            self,
+            x_m=float(x[S.X]),
+            y_m=float(x[S.Y]),
+            yaw_rad=float(x[S.PSI]),
+            speed_long_mps=float(x[S.U]),
+            speed_lat_mps=float(x[S.V]),
+            yaw_rate_radps=float(x[S.R]),
+            wheel_speed_front_radps=float(x[S.OMEGA_F]),
+            wheel_speed_rear_radps=float(x[S.OMEGA_R]),
+        )
 
 
 @dataclass(frozen=True)
@@ -207,10 +221,20 @@ class Controller:
         self.monitor.reset(steer, 0.0)
         self._started = state is not None
 
-    def step(self, state: VehicleState, plan: Plan | None) -> ControlOutput:
+    def step(
+        self, state: VehicleState, plan: Plan | None, *, latency_s: float = 0.0
+    ) -> ControlOutput:
+        """One control cycle. ``latency_s``: time from the measurement to the moment the
+        command takes effect; the MPC then starts from the state predicted that far ahead
+        with the command in flight (the previous one) held, as delay compensation does."""
         if not self._started:
             self.reset(state)
         finite = state.is_finite()
+        if finite and latency_s > 0.0:
+            x_now = state.model_state()
+            u_held = np.array(self.monitor.previous_command)
+            state = state.predicted(discretise(x_now, u_held, self.params, latency_s)[0])
+            finite = state.is_finite()
         ref: Reference | None = None
         if finite and plan is not None and plan.valid:
             try:

@@ -17,6 +17,13 @@ class LoopParams:
     cycle_time_s: float = field(default=0.02, metadata=rng(gt=0, le=0.1))
     compute_budget_s: float = field(default=0.018, metadata=rng(gt=0))
     """Work that ends later than this after the cycle start sends the last safe command."""
+    actuation_latency_s: float = field(default=0.0, metadata=rng(ge=0, le=0.2))
+    """Realtime: the time from a measurement to its command taking effect, predicted over by
+    the MPC (delay compensation); lockstep has no latency by its protocol."""
+    tx_phase_s: float = field(default=0.0, metadata=rng(ge=0))
+    """Realtime: the frames of a cycle are sent this long after its start (earlier work waits,
+    later work sends at once), so that the command period does not vary with the compute
+    time; 0 = as soon as computed. Adds this much latency to the commands."""
     planning_period_s: float = field(default=0.1, metadata=rng(gt=0))
     gc_in_slack: bool = True
     sched_fifo_priority: int | None = field(default=None, metadata=rng(ge=1, le=99))
@@ -27,6 +34,8 @@ class LoopParams:
     def validate(self) -> None:
         if self.compute_budget_s > self.cycle_time_s:
             raise ValueError("compute_budget_s must not exceed cycle_time_s")
+        if self.tx_phase_s > self.compute_budget_s:
+            raise ValueError("tx_phase_s must not exceed compute_budget_s")
 
 
 @dataclass(frozen=True)

@@ -45,8 +45,8 @@ from ecu.mpc import (
     MpcSolution,
     QpInfo,
     QpStatus,
-    bicycle_lateral_model,
     SpeedLoop,
+    bicycle_lateral_model,
     zoh_expm,
 )
 

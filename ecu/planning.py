@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
+import os
 import queue
 import threading
 import time
@@ -466,6 +467,8 @@ def _run_one(planner: Planner, seq: int, request: PlanningRequest) -> tuple:
 
 def _process_main(conn: Any, setup: PlannerSetup) -> None:
     try:
+        if setup.config.scheduling.worker_nice:
+            os.nice(setup.config.scheduling.worker_nice)
         planner = setup.build()
     except Exception:
         conn.send(("dead", -1, traceback.format_exc(), 0.0))

@@ -161,6 +161,9 @@ class SchedulingConfig:
     period_s: float = field(default=0.1, metadata=rng(gt=0, le=5))
     worker: Literal["process", "thread", "inline"] = "process"
     start_timeout_s: float = field(default=20.0, metadata=rng(gt=0))
+    worker_nice: int = field(default=0, metadata=rng(ge=0, le=19))
+    """The worker process's niceness above the control task's: planning must yield the CPU
+    to the 20 ms loop (a plan may take 10-20 ms; the loop's budget is 18 ms)."""
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ import math
 import uuid
 
 import can
+import numpy as np
 import pytest
 
 from dbc.codec import CanDatabase, FramePacker, FrameParser, e2e_crc
@@ -216,3 +217,71 @@ def test_disengage_frame_on_shutdown(rig):
     assert seen["ADAS_SteerCmd"]["SteerReqEnable"] == 0
     assert seen["ADAS_TorqueCmd"]["TorqueReqEnable"] == 0
     assert FaultCode(int(seen["ADAS_Status"]["FaultCode"])) == FaultCode.SHUTDOWN
+
+
+class _StepClock:
+    """Monotonic clock stand-in: records the sleeps (no wall clock in unit tests)."""
+
+    def __init__(self, t: float) -> None:
+        self.t = t
+        self.sleeps: list[float] = []
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep_until(self, t: float) -> None:
+        self.sleeps.append(t)
+        self.t = max(self.t, t)
+
+
+def test_frames_wait_for_the_transmit_phase_of_the_cycle(rig):
+    """Realtime: a cycle done early holds its frames until loop.tx_phase_s after its start
+    (a steady command period); a late one sends at once."""
+    app, _, run, _ = rig
+    run(5)
+    clock = _StepClock(10.003)
+    app._clock = clock
+    app._tx_at_s = 10.010
+    run(1)
+    assert clock.sleeps == [10.010]
+    app._tx_at_s = 10.005  # already past: no wait
+    run(1)
+    assert clock.sleeps == [10.010]
+
+
+def test_latency_compensation_starts_the_mpc_from_the_predicted_state():
+    """The MPC solves from the state predicted ``latency_s`` ahead with the previous command
+    held: on a straight at 20 m/s the prediction is 20 m/s x latency further along."""
+    from ecu.control import Controller, VehicleState
+    from ecu.control_config import load_control_config
+    from ecu.model import S, steady_state
+    from ecu.plan import Plan, PlanKind
+
+    ctrl = Controller(load_control_config(REPO / "config/ecu/control.yaml"), VEHICLE)
+    x, _ = steady_state(20.0, ctrl.params)
+    st = VehicleState(
+        x_m=0.0, y_m=0.0, yaw_rad=0.0, speed_long_mps=20.0, speed_lat_mps=0.0,
+        yaw_rate_radps=0.0, wheel_speed_front_radps=float(x[S.OMEGA_F]),
+        wheel_speed_rear_radps=float(x[S.OMEGA_R]), steer_wheel_angle_rad=0.0, gear=4,
+        engine_speed_rpm=2000.0,
+    )  # fmt: skip
+    s = np.arange(0.0, 300.0, 1.0)
+    plan = Plan(0.0, PlanKind.LANE_KEEP, s, np.zeros_like(s), s, np.full_like(s, 0.5),
+                np.zeros_like(s), np.zeros_like(s), np.full_like(s, 20.0))  # fmt: skip
+    starts = []
+    mpc_step = ctrl.mpc.step
+
+    def spy(state, *args, **kwargs):
+        starts.append(np.array(state))
+        return mpc_step(state, *args, **kwargs)
+
+    ctrl.mpc.step = spy
+    out = ctrl.step(st, plan, latency_s=0.1)
+    assert out.mpc is not None and out.mpc.ok
+    assert starts[-1][S.X] == pytest.approx(2.0, abs=0.05)
+    assert starts[-1][S.U] == pytest.approx(20.0, abs=0.1)
+    ctrl.reset(st)
+    out0 = ctrl.step(st, plan)
+    assert starts[-1][S.X] == 0.0
+    # the same lateral offset (0.5 m to the left) is corrected in both cases: steer left
+    assert out.steer_wheel_angle_rad > 0 and out0.steer_wheel_angle_rad > 0

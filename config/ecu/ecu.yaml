@@ -5,6 +5,10 @@ planning_config: planning.yaml    # path/speed planning, lane change (ecu/planni
 loop:
   cycle_time_s: 0.02              # paper Ts
   compute_budget_s: 0.018         # beyond this the cycle sends the last safe command
+  actuation_latency_s: 0.03       # realtime: measurement age (~10 ms) + send phase + the plant's
+                                  # next step: the MPC predicts the state this far ahead
+  tx_phase_s: 0.010               # realtime: frames sent 10 ms after the cycle start (if done):
+                                  # a steady command period (realtime compute p99 ~9 ms)
   planning_period_s: 0.1          # planner rate (and at once on a tactical event)
   gc_in_slack: true               # gc.freeze() at start, young-generation collection in slack time
   sched_fifo_priority: null       # e.g. 50 for SCHED_FIFO where permitted

@@ -98,3 +98,4 @@ planning:
     period_s: 0.1                # replanning period (and at once on a tactical event)
     worker: process              # process | thread | inline (see the benchmark for why)
     start_timeout_s: 20.0
+    worker_nice: 5               # the worker yields the CPU to the 20 ms control task
