@@ -79,6 +79,10 @@ class CycleStats:
     compute_s: float = 0.0
     qp_solve_s: float = 0.0
     deadline_misses: int = 0
+    own_overruns: int = 0
+    """Deadline misses with more CPU time than the budget: the ECU's own compute."""
+    platform_stalls: int = 0
+    """Deadline misses within the CPU budget: the process was not running in time."""
     fallback_cycles: int = 0
     qp_failures: int = 0
     planner_failures: int = 0
@@ -690,6 +694,7 @@ class EcuApp:
         tx_phase_s = self.cfg.loop.tx_phase_s
         while not self._stop:
             slot = sched.wait_next()
+            woke_s = clock.now()
             self._tx_at_s = slot.deadline_s + tx_phase_s if tx_phase_s > 0 else None
             t_start = self.timer()
             now_s = slot.deadline_s - t0
@@ -697,13 +702,39 @@ class EcuApp:
                 # the process did not run (stopped, starved): the inputs' freshness is judged
                 # from now on, not across the ECU's own gap (counted as a deadline miss)
                 self.supervisor.excuse_stall(slot.skipped * sched.period_s)
+            cpu_start = time.thread_time()
             self.cycle(now_s, self.rx.sync_step or 0, t_start)
+            cpu_s = time.thread_time() - cpu_start
             if sched.finish(slot):
                 self.stats.deadline_misses += 1
+                self._classify_miss(now_s, slot.deadline_s, woke_s, clock.now(), cpu_s)
             if self.cfg.loop.gc_in_slack:
                 collect_in_slack(clock, slot.deadline_s + sched.period_s)
             if duration_s is not None and now_s >= duration_s:
                 break
+
+    def _classify_miss(
+        self, now_s: float, slot_start: float, woke_s: float, end_s: float, cpu_s: float
+    ) -> None:
+        """A missed deadline is the ECU's own overrun when the cycle used more CPU time than
+        its budget; otherwise the process was not running (woken late, descheduled): a
+        platform stall. Both count in DeadlineMissCount; the log line says which and where
+        the time went."""
+        own = cpu_s > self.cfg.loop.compute_budget_s
+        if own:
+            self.stats.own_overruns += 1
+        else:
+            self.stats.platform_stalls += 1
+        self.emit(
+            "deadline_miss",
+            t=round(now_s, 3),
+            cause="compute" if own else "platform_stall",
+            woke_late_ms=round((woke_s - slot_start) * 1e3, 2),
+            compute_ms=round(self.stats.compute_s * 1e3, 2),
+            cpu_ms=round(cpu_s * 1e3, 2),
+            cycle_ms=round((end_s - slot_start) * 1e3, 2),
+            stages_ms={k: round(v * 1e3, 2) for k, v in self.stats.stage_s.items()},
+        )
 
     def run_lockstep(self, duration_s: float | None = None) -> None:
         """One cycle per SIM_Sync; time is the plant's simulated time."""
@@ -786,6 +817,8 @@ class EcuApp:
                 "stop",
                 cycles=self.stats.cycles,
                 deadline_misses=self.stats.deadline_misses,
+                own_overruns=self.stats.own_overruns,
+                platform_stalls=self.stats.platform_stalls,
                 fallback_cycles=self.stats.fallback_cycles,
                 rejected={str(k): v for k, v in self.rx.reject_counts().items()},
                 spoofed=self.rx.spoofed_total,
