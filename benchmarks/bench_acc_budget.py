@@ -42,13 +42,7 @@ def record_problems() -> tuple[list[tuple], object]:
     solve = mpc_module.CondensedMpcQp.solve
 
     def recording_solve(self, *args, **kwargs):
-        warm = None
-        if getattr(self, "_bench_acc", False) and self._x_prev is not None:
-            nu, nv, y = self.nu, self.n, self._y_prev
-            warm = (
-                np.concatenate((self._x_prev[nu:], self._x_prev[-nu:])),
-                np.concatenate((y[nu:nv], y[nv - nu : nv], y[nv + nu :], y[-nu:])),
-            )
+        warm = self.shifted_warm_start() if getattr(self, "_bench_acc", False) else None
         result = solve(self, *args, **kwargs)
         if getattr(self, "_bench_acc", False) and kwargs.get("warm_start") is None:
             p = self.last_problem()

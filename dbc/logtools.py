@@ -26,6 +26,7 @@ are whole microseconds, so a histogram of them is exact and bounded in size).
 from __future__ import annotations
 
 import binascii
+import gzip
 import math
 import os
 import re
@@ -34,7 +35,7 @@ from array import array
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import BinaryIO, NamedTuple
+from typing import BinaryIO, NamedTuple, TextIO
 
 import can
 import numpy as np
@@ -281,6 +282,17 @@ def iter_log(
             continue
         if frame is not None:
             yield frame
+
+
+def open_log(path: str | Path) -> TextIO:
+    """A candump log as text lines for :func:`iter_log`, gzip-compressed (``.gz``) or not.
+
+    ``newline="\n"``: a stray CR is part of its line (as candump and :class:`LogReader` see
+    it), not a line break of its own that would shift every later line number."""
+    p = Path(path)
+    if p.suffix == ".gz":
+        return gzip.open(p, "rt", encoding="ascii", errors="replace", newline="\n")
+    return p.open(encoding="ascii", errors="replace", newline="\n")
 
 
 ProgressFn = Callable[[int, int, int | None], None]

@@ -242,13 +242,20 @@ class CondensedMpcQp:
         self._x_prev = None
         self._y_prev = None
 
-    def shifted_solution(self) -> np.ndarray | None:
-        """The last solution shifted by one step, (Nc, nu) SI; None after a reset."""
+    def shifted_warm_start(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The last primal and dual solution (scaled) shifted by one step, the last block
+        held: the default warm start of the next solve; None after a reset."""
         if self._x_prev is None:
             return None
-        nu = self.nu
-        x = np.concatenate((self._x_prev[nu:], self._x_prev[-nu:]))
-        return (x * self._scale_tiled).reshape(self.nc, nu)
+        nu, nv, x, y = self.nu, self.n, self._x_prev, self._y_prev
+        x_ws = np.concatenate((x[nu:], x[-nu:]))
+        y_ws = np.concatenate((y[nu:nv], y[nv - nu : nv], y[nv + nu :], y[-nu:]))
+        return x_ws, y_ws
+
+    def shifted_solution(self) -> np.ndarray | None:
+        """The last solution shifted by one step, (Nc, nu) SI; None after a reset."""
+        ws = self.shifted_warm_start()
+        return None if ws is None else (ws[0] * self._scale_tiled).reshape(self.nc, self.nu)
 
     def block(self, sensitivity: np.ndarray) -> np.ndarray:
         """Map a sensitivity over all Np inputs to the Nc decision blocks."""
@@ -301,7 +308,9 @@ class CondensedMpcQp:
         l[nv : nv + nu] = self._dmin_s[:nu] + u_prev_s
         u[nv : nv + nu] = self._dmax_s[:nu] + u_prev_s
         self._last = QpProblem(P=p, q=q, A=self._A, l=l, u=u, scale=self._scale_tiled)
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))) or np.any(l > u):
+        # a kept P was checked when it was handed over
+        p_ok = not update_hessian or np.all(np.isfinite(p))
+        if not (p_ok and np.all(np.isfinite(q))) or np.any(l > u):
             return np.full((self.nc, nu), np.nan), QpInfo(status=QpStatus.INVALID_PROBLEM)
         if update_hessian:
             px = np.ascontiguousarray(p[self._p_rows, self._p_cols])
@@ -313,11 +322,8 @@ class CondensedMpcQp:
         if warm_start is not None:
             x_ws = (np.asarray(warm_start, dtype=float).reshape(-1)) / self._scale_tiled
             self._solver.warm_start(x=x_ws)
-        elif self._x_prev is not None:
-            x_ws = np.concatenate((self._x_prev[nu:], self._x_prev[-nu:]))
-            y = self._y_prev
-            y_ws = np.concatenate((y[nu:nv], y[nv - nu : nv], y[nv + nu :], y[-nu:]))
-            self._solver.warm_start(x=x_ws, y=y_ws)
+        elif (shifted := self.shifted_warm_start()) is not None:
+            self._solver.warm_start(x=shifted[0], y=shifted[1])
         try:
             res = self._solver.solve(raise_error=False)
         except Exception:  # noqa: BLE001 - any solver failure is reported, never raised

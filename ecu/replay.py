@@ -18,18 +18,8 @@ from typing import Any, TextIO
 
 import can
 
-from dbc.canlog import LogFrame, LogLineError, iter_log
 from dbc.logger import format_candump_line
-
-
-def open_log(path: str | Path) -> TextIO:
-    """A candump log as text, gzip-compressed (``.gz``) or not."""
-    p = Path(path)
-    # newline="\n": a stray CR is part of its line (as candump and LogReader see it), not a
-    # line break of its own that would shift every later line number
-    if p.suffix == ".gz":
-        return gzip.open(p, "rt", encoding="ascii", errors="replace", newline="\n")
-    return p.open(encoding="ascii", errors="replace", newline="\n")
+from dbc.logtools import LogFrame, LogLineError, iter_log, open_log
 
 
 def read_frames(path: str | Path) -> tuple[list[LogFrame], list[LogLineError]]:

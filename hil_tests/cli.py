@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.bus.startswith("udp_multicast"):
         reexec_in_namespace_if_needed()
     from ecu.config import ConfigError
-    from hil_tests.runner import run_scenario, scenario_path
+    from hil_tests.runner import run_mode, run_scenario, scenario_path
     from plant_sim.scenario import load_scenario
 
     try:
@@ -67,11 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     out = args.out or Path("out") / path.stem
     try:
-        # a scenario's faults may need a mode (floods and process faults: realtime)
-        needed = load_scenario(path).faults.mode
-        if needed and args.mode and args.mode != needed:
-            print(f"hil: {path.stem}: its faults run in {needed} mode", file=sys.stderr)
-        mode = needed or args.mode or "lockstep"
+        mode = run_mode(load_scenario(path), args.mode, quiet=args.quiet)
         print(f"hil: {path.stem} ({mode}) on {args.bus} -> {out}", flush=True)
         res = run_scenario(
             path, out, mode=mode, bus_spec=args.bus, quiet=args.quiet,

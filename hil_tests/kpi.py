@@ -17,8 +17,8 @@ from pathlib import Path
 import can
 import numpy as np
 
-from dbc.canlog import LogLineError, iter_log
 from dbc.codec import CanDatabase, FrameParser, Reject
+from dbc.logtools import LogLineError, iter_log, open_log
 from ecu.road import ReferencePath, Road
 from ecu.supervision import ControllerState
 from ecu.tactical import TacticalState
@@ -105,7 +105,7 @@ def read_run_log(path: str | Path, database: CanDatabase | None = None) -> RunLo
 
     errors: list[LogLineError] = []
     frames = 0
-    with open(path, encoding="ascii", errors="replace", newline="\n") as fh:
+    with open_log(path) as fh:
         for f in iter_log(fh, errors):
             frames += 1
             msg = can.Message(

@@ -229,6 +229,17 @@ class _ProcessFaults:
         self.end_load()
 
 
+def run_mode(
+    sc: Scenario, requested: Literal["lockstep", "realtime"] | None, *, quiet: bool = False
+) -> Literal["lockstep", "realtime"]:
+    """The mode a run of ``sc`` uses: the one its faults need (floods and process faults act
+    on wall-clock time), else the requested one, else lockstep; says so if it overrides."""
+    needed = sc.faults.mode
+    if needed is not None and requested is not None and requested != needed and not quiet:
+        print(f"hil: {sc.name}: its faults run in {needed} mode", file=sys.stderr)
+    return needed or requested or "lockstep"
+
+
 def scenario_sections(path: Path, sc: Scenario) -> tuple[EcuSection, ChecksSection]:
     """The scenario's validated ``ecu`` and ``checks`` sections; errors name the file."""
     try:
@@ -258,11 +269,7 @@ def run_scenario(
     sc = load_scenario(path)
     ecu_sec, checks = scenario_sections(path, sc)
     faults = sc.faults
-    if faults.mode is not None and mode != faults.mode:
-        if mode is not None and not quiet:
-            print(f"hil: {sc.name}: its faults run in {faults.mode} mode", file=sys.stderr)
-        mode = faults.mode
-    mode = mode or "lockstep"
+    mode = run_mode(sc, mode, quiet=quiet)
     out_dir.mkdir(parents=True, exist_ok=True)
     log = out_dir / "candump.log"
     ready = out_dir / ".logger-ready"

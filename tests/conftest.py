@@ -20,6 +20,25 @@ def database():
     return CanDatabase()
 
 
+class FakeClock:
+    """A monotonic clock for the loop's tests: time moves only by sleeping or ``work``."""
+
+    def __init__(self, t: float = 100.0) -> None:
+        self.t = t
+        self.sleeps: list[float] = []
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep_until(self, t: float) -> None:
+        self.sleeps.append(t)
+        if t > self.t:
+            self.t = t
+
+    def work(self, dt: float) -> None:
+        self.t += dt
+
+
 def script(name: str) -> str:
     """Path of a console script of this project in the running interpreter's environment."""
     p = VENV_BIN / name

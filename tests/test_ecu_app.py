@@ -22,7 +22,7 @@ from ecu.ecu_config import load_ecu_config
 from ecu.road import load_road
 from ecu.supervision import ControllerState, FaultCode
 from ecu.vehicle_config import load_vehicle
-from tests.conftest import REPO
+from tests.conftest import REPO, FakeClock
 
 DB = CanDatabase()
 VEHICLE = load_vehicle(REPO / "config/vehicles/e_class_sedan.yaml")
@@ -219,27 +219,12 @@ def test_disengage_frame_on_shutdown(rig):
     assert FaultCode(int(seen["ADAS_Status"]["FaultCode"])) == FaultCode.SHUTDOWN
 
 
-class _StepClock:
-    """Monotonic clock stand-in: records the sleeps (no wall clock in unit tests)."""
-
-    def __init__(self, t: float) -> None:
-        self.t = t
-        self.sleeps: list[float] = []
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep_until(self, t: float) -> None:
-        self.sleeps.append(t)
-        self.t = max(self.t, t)
-
-
 def test_frames_wait_for_the_transmit_phase_of_the_cycle(rig):
     """Realtime: a cycle done early holds its frames until loop.tx_phase_s after its start
     (a steady command period); a late one sends at once."""
     app, _, run, _ = rig
     run(5)
-    clock = _StepClock(10.003)
+    clock = FakeClock(10.003)
     app._clock = clock
     app._tx_at_s = 10.010
     run(1)

@@ -5,23 +5,7 @@ from __future__ import annotations
 import pytest
 
 from ecu.loop import CycleScheduler, collect_in_slack, harden
-
-
-class FakeClock:
-    def __init__(self, t: float = 100.0) -> None:
-        self.t = t
-        self.sleeps: list[float] = []
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep_until(self, t: float) -> None:
-        self.sleeps.append(t)
-        if t > self.t:
-            self.t = t
-
-    def work(self, dt: float) -> None:
-        self.t += dt
+from tests.conftest import FakeClock
 
 
 def test_no_drift_over_10000_cycles():
