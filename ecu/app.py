@@ -14,8 +14,10 @@ requested at step k is waited for at step k + 1, so runs are reproducible).
 
 from __future__ import annotations
 
+import faulthandler
 import json
 import math
+import resource
 import sys
 import time
 from collections.abc import Callable
@@ -32,7 +34,15 @@ from ecu.control import Controller, ControlOutput, VehicleState
 from ecu.control_config import load_control_config
 from ecu.ecu_config import EcuConfig
 from ecu.lane_change import LaneChangeProfile, plan_lane_change, plan_return
-from ecu.loop import CycleScheduler, MonotonicClock, collect_in_slack, harden
+from ecu.loop import (
+    CycleScheduler,
+    MonotonicClock,
+    StealMeter,
+    collect_in_slack,
+    harden,
+    rusage_delta,
+    steal_delta_ms,
+)
 from ecu.monitor import CommandSource
 from ecu.path_planner import RoadObstacle
 from ecu.plan import Plan, PlanKind
@@ -692,6 +702,9 @@ class EcuApp:
         t0 = sched.t0
         self._clock = clock
         tx_phase_s = self.cfg.loop.tx_phase_s
+        stall_trace_s = self.cfg.loop.stall_trace_s
+        steal = StealMeter()
+        steal_before = steal.read()  # since the end of the previous cycle: sleep, wake, work
         while not self._stop:
             slot = sched.wait_next()
             woke_s = clock.now()
@@ -702,24 +715,50 @@ class EcuApp:
                 # the process did not run (stopped, starved): the inputs' freshness is judged
                 # from now on, not across the ECU's own gap (counted as a deadline miss)
                 self.supervisor.excuse_stall(slot.skipped * sched.period_s)
+            if stall_trace_s is not None:
+                faulthandler.dump_traceback_later(
+                    max(stall_trace_s - (clock.now() - slot.deadline_s), 1e-3)
+                )
+            ru_start = resource.getrusage(resource.RUSAGE_THREAD)
             cpu_start = time.thread_time()
             self.cycle(now_s, self.rx.sync_step or 0, t_start)
             cpu_s = time.thread_time() - cpu_start
-            if sched.finish(slot):
+            if stall_trace_s is not None:
+                faulthandler.cancel_dump_traceback_later()
+            missed = sched.finish(slot)
+            steal_after = steal.read()
+            if missed:
                 self.stats.deadline_misses += 1
-                self._classify_miss(now_s, slot.deadline_s, woke_s, clock.now(), cpu_s)
+                ru = resource.getrusage(resource.RUSAGE_THREAD)
+                self._classify_miss(
+                    now_s, slot.deadline_s, woke_s, clock.now(), cpu_s, rusage_delta(ru_start, ru),
+                    steal_delta_ms(steal_before, steal_after),
+                )  # fmt: skip
+            steal_before = steal_after
             if self.cfg.loop.gc_in_slack:
                 collect_in_slack(clock, slot.deadline_s + sched.period_s)
             if duration_s is not None and now_s >= duration_s:
                 break
 
     def _classify_miss(
-        self, now_s: float, slot_start: float, woke_s: float, end_s: float, cpu_s: float
+        self,
+        now_s: float,
+        slot_start: float,
+        woke_s: float,
+        end_s: float,
+        cpu_s: float,
+        rusage: dict[str, float],
+        steal_ms: list[float],
     ) -> None:
         """A missed deadline is the ECU's own overrun when the cycle used more CPU time than
         its budget; otherwise the process was not running (woken late, descheduled): a
         platform stall. Both count in DeadlineMissCount; the log line says which and where
-        the time went."""
+        the time went (stages, the thread's rusage, steal time per CPU).
+
+        Only a hint: a virtual machine's guest charges the time its host did not run the CPU
+        as CPU time of the running thread, and steal time need not show it. The bench's
+        platform witnesses (hil_tests/platform_monitor.py, docs/timing.md) tell the two apart
+        from outside."""
         own = cpu_s > self.cfg.loop.compute_budget_s
         if own:
             self.stats.own_overruns += 1
@@ -728,12 +767,15 @@ class EcuApp:
         self.emit(
             "deadline_miss",
             t=round(now_s, 3),
+            monotonic_s=round(slot_start, 4),
             cause="compute" if own else "platform_stall",
             woke_late_ms=round((woke_s - slot_start) * 1e3, 2),
             compute_ms=round(self.stats.compute_s * 1e3, 2),
             cpu_ms=round(cpu_s * 1e3, 2),
             cycle_ms=round((end_s - slot_start) * 1e3, 2),
             stages_ms={k: round(v * 1e3, 2) for k, v in self.stats.stage_s.items()},
+            thread=rusage,
+            steal_ms=steal_ms,
         )
 
     def run_lockstep(self, duration_s: float | None = None) -> None:

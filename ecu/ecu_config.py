@@ -30,6 +30,10 @@ class LoopParams:
     cpus: list[int] = field(default_factory=list, metadata=rng(ge=0))
     lock_memory: bool = False
     lockstep_sync_timeout_s: float = field(default=5.0, metadata=rng(gt=0))
+    stall_trace_s: float | None = field(default=None, metadata=rng(gt=0))
+    """Realtime diagnostics: a cycle still running this long after its start dumps the Python
+    stacks of all threads to stderr (``faulthandler``, from a watchdog thread that needs no
+    GIL); None = off."""
 
     def validate(self) -> None:
         if self.compute_budget_s > self.cycle_time_s:

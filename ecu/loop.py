@@ -11,6 +11,7 @@ from __future__ import annotations
 import gc
 import math
 import os
+import resource
 import time
 from dataclasses import dataclass
 from typing import Protocol
@@ -173,3 +174,62 @@ def collect_in_slack(clock: Clock, deadline_s: float, min_slack_s: float = 0.005
         gc.collect(0)
         return True
     return False
+
+
+def rusage_delta(before: resource.struct_rusage, after: resource.struct_rusage) -> dict[str, float]:
+    """What a thread spent between two ``getrusage(RUSAGE_THREAD)`` readings: user and system
+    CPU time (ms), minor and major page faults, voluntary and involuntary context switches."""
+    return {
+        "user_ms": round((after.ru_utime - before.ru_utime) * 1e3, 2),
+        "sys_ms": round((after.ru_stime - before.ru_stime) * 1e3, 2),
+        "minflt": after.ru_minflt - before.ru_minflt,
+        "majflt": after.ru_majflt - before.ru_majflt,
+        "nvcsw": after.ru_nvcsw - before.ru_nvcsw,
+        "nivcsw": after.ru_nivcsw - before.ru_nivcsw,
+    }
+
+
+class StealMeter:
+    """Time the hypervisor did not run this VM's CPUs (``steal`` in ``/proc/stat``, per CPU).
+
+    A guest charges such time to whichever thread was on the CPU, so a thread's CPU time alone
+    cannot tell its own overrun from a paused virtual CPU; the steal counter can. Readings are
+    seconds per CPU, in steps of one clock tick (10 ms); ``None`` where ``/proc/stat`` is not
+    readable. One ``pread`` of a kept descriptor, ~3 us."""
+
+    def __init__(self, path: str = "/proc/stat") -> None:
+        self._tick_s = 1.0 / os.sysconf("SC_CLK_TCK")
+        try:
+            self._fd: int | None = os.open(path, os.O_RDONLY)
+        except OSError:
+            self._fd = None
+
+    def read(self) -> tuple[float, ...] | None:
+        if self._fd is None:
+            return None
+        try:
+            text = os.pread(self._fd, 65536, 0)
+        except OSError:
+            return None
+        steal = []
+        for line in text.split(b"\n"):
+            if line.startswith(b"cpu") and line[3:4].isdigit():
+                fields = line.split()
+                steal.append(int(fields[8]) * self._tick_s if len(fields) > 8 else 0.0)
+            elif steal:
+                break
+        return tuple(steal)
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+def steal_delta_ms(
+    before: tuple[float, ...] | None, after: tuple[float, ...] | None
+) -> list[float]:
+    """Steal time per CPU between two :meth:`StealMeter.read` readings, ms (empty if unknown)."""
+    if before is None or after is None or len(before) != len(after):
+        return []
+    return [round((a - b) * 1e3, 1) for b, a in zip(before, after, strict=True)]

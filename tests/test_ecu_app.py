@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import time
 import uuid
 
 import can
@@ -270,3 +271,43 @@ def test_latency_compensation_starts_the_mpc_from_the_predicted_state():
     assert starts[-1][S.X] == 0.0
     # the same lateral offset (0.5 m to the left) is corrected in both cases: steer left
     assert out.steer_wheel_angle_rad > 0 and out0.steer_wheel_angle_rad > 0
+
+
+def test_a_realtime_overrun_is_logged_with_where_the_time_went(capfd):
+    """A cycle that burns 40 ms of CPU: a deadline miss classified as the ECU's compute, with
+    the thread's CPU time and the steal time in its log line, and (loop.stall_trace_s) the
+    Python stacks dumped while it was still running."""
+    from dataclasses import replace
+
+    channel = f"ecu-{uuid.uuid4().hex[:8]}"
+    ecu_bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    base = load_ecu_config()
+    cfg = replace(base, loop=replace(base.loop, stall_trace_s=0.025))
+    log = io.StringIO()
+    app = EcuApp(cfg, VEHICLE, ROAD, ecu_bus, lockstep=False, planner_mode="inline", log=log)
+    real_cycle, calls = app.cycle, {"n": 0}
+
+    def cycle(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 5:
+            end = time.thread_time() + 0.04
+            while time.thread_time() < end:
+                pass
+        return real_cycle(*args, **kwargs)
+
+    app.cycle = cycle
+    try:
+        app.run_realtime(duration_s=0.2)
+    finally:
+        app.planner.close()
+        ecu_bus.shutdown()
+    misses = [json.loads(x) for x in log.getvalue().splitlines() if '"deadline_miss"' in x]
+    own = [m for m in misses if m["cause"] == "compute"]
+    assert own, misses
+    m = own[0]
+    assert m["cpu_ms"] >= 35.0 and m["cycle_ms"] > 20.0
+    assert m["thread"]["user_ms"] + m["thread"]["sys_ms"] >= 30.0
+    assert m["thread"]["minflt"] >= 0 and isinstance(m["steal_ms"], list)
+    assert app.stats.own_overruns >= 1
+    err = capfd.readouterr().err
+    assert "Timeout" in err and "run_realtime" in err and "in cycle" in err

@@ -2,9 +2,19 @@
 
 from __future__ import annotations
 
+import os
+import time
+
 import pytest
 
-from ecu.loop import CycleScheduler, collect_in_slack, harden
+from ecu.loop import (
+    CycleScheduler,
+    StealMeter,
+    collect_in_slack,
+    harden,
+    rusage_delta,
+    steal_delta_ms,
+)
 from tests.conftest import FakeClock
 
 
@@ -90,3 +100,21 @@ def test_hardening_reports_and_gc_in_slack():
     finally:
         gc.unfreeze()
         gc.enable()
+
+
+def test_thread_rusage_and_steal_readings():
+    import resource
+
+    a = resource.getrusage(resource.RUSAGE_THREAD)
+    end = time.thread_time() + 0.02
+    while time.thread_time() < end:
+        pass
+    d = rusage_delta(a, resource.getrusage(resource.RUSAGE_THREAD))
+    assert d["user_ms"] + d["sys_ms"] >= 15.0 and d["majflt"] >= 0
+    meter = StealMeter()
+    r0, r1 = meter.read(), meter.read()
+    if os.path.exists("/proc/stat"):
+        assert r0 is not None and len(r0) == os.cpu_count()
+        assert all(x >= 0 for x in steal_delta_ms(r0, r1))
+    meter.close()
+    assert meter.read() is None and steal_delta_ms(None, r1) == []

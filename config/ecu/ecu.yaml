@@ -15,6 +15,8 @@ loop:
   cpus: []                        # CPU affinity, e.g. [1]
   lock_memory: false              # mlockall where permitted
   lockstep_sync_timeout_s: 5.0    # lockstep: no SIM_Sync for this long (wall) = plant gone
+  stall_trace_s: null             # diagnostics: dump all Python stacks to stderr when a cycle
+                                  # is still running this long after its start (e.g. 0.03)
 
 supervision:
   timeout_factor: 5.0             # stale after 5 cycle times without a good frame
