@@ -625,13 +625,18 @@ def kpi_main(args: list[str]) -> int:
     p.add_argument("log", type=Path)
     p.add_argument("--scenario", required=True, help="bundled scenario name or a YAML file")
     p.add_argument("--json", action="store_true", help="the whole report as JSON")
+    p.add_argument(
+        "--platform-stalls", type=Path, nargs="+", default=None, metavar="FILE",
+        help="the platform witnesses' records of the run (default: platform-stalls.cpu*.jsonl "
+        "beside the log): deadline misses inside a machine stall are reported as the platform's",
+    )  # fmt: skip
     ns = parse_cli(p, args)
     from ecu.config import ConfigError
     from hil_tests.runner import judge_log
 
     try:
-        report = judge_log(ns.log, ns.scenario)
-    except (FileNotFoundError, ConfigError) as exc:
+        report = judge_log(ns.log, ns.scenario, platform_stalls=ns.platform_stalls)
+    except (FileNotFoundError, ConfigError, ValueError) as exc:
         print(f"canlog kpi: {exc}", file=sys.stderr)
         return 2
     if ns.json:

@@ -15,8 +15,11 @@ Example::
       min_gap_m: {min: 2.0}
 
 Always checked, unless a scenario overrides them: no collision, no road departure, zero E2E
-errors, zero malformed log lines, zero deadline misses (realtime runs only), and the ECU never
-on its fallback for more than ``max_fallback_fraction`` of the run.
+errors, zero malformed log lines, zero deadline misses of the ECU's own (realtime runs only:
+``deadline_misses_ecu``; a miss inside a stall of the whole machine, seen by the bench's
+platform witness too, counts in ``deadline_misses_platform``; a scenario may bound the raw
+``deadline_misses`` instead), and the ECU never on its fallback for more than
+``max_fallback_fraction`` of the run.
 
 Fault scenarios (``faults:``, see :mod:`plant_sim.faults`) add checks of the reaction, all
 computed from the log::
@@ -75,8 +78,8 @@ class EcuSection:
 KPI_NAMES = (
     "duration_s", "max_speed_mps", "min_speed_mps", "ax_min_mps2", "ax_max_mps2",
     "max_abs_ay_mps2", "max_abs_yaw_rate_dps", "max_abs_lateral_error_m", "rms_lateral_error_m",
-    "min_gap_m", "e2e_errors", "deadline_misses", "lockstep_timeouts", "log_line_errors",
-    "final_speed_mps",
+    "min_gap_m", "e2e_errors", "deadline_misses", "deadline_misses_ecu",
+    "deadline_misses_platform", "lockstep_timeouts", "log_line_errors", "final_speed_mps",
 )  # fmt: skip
 
 
@@ -233,8 +236,11 @@ def evaluate(
     if default_limits:
         limits.setdefault("e2e_errors", Bound(max=0))
         limits.setdefault("log_line_errors", Bound(max=0))
-        if realtime:
-            limits.setdefault("deadline_misses", Bound(max=0))
+        if realtime and not {"deadline_misses", "deadline_misses_ecu"} & set(limits):
+            # the ECU's own misses; those inside a stall of the whole machine, which the bench's
+            # platform witness saw too, are reported (deadline_misses_platform) but not the
+            # ECU's to answer for
+            limits["deadline_misses_ecu"] = Bound(max=0)
     for name, b in limits.items():
         v = kpis.get(name, math.nan)
         ok = (

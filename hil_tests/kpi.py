@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -182,8 +182,16 @@ class Geometry:
     traffic_widths_m: tuple[float, ...] = ()
 
 
-def compute_kpis(run: RunLog, geometry: Geometry) -> dict[str, object]:
-    """The report's KPIs (see hil_tests/README or issue text for the list)."""
+def compute_kpis(
+    run: RunLog,
+    geometry: Geometry,
+    platform_stalls: Sequence[tuple[float, float, float]] | None = None,
+) -> dict[str, object]:
+    """The report's KPIs (see hil_tests/README or issue text for the list).
+
+    ``platform_stalls``: the stalls the bench's platform witnesses saw
+    (:mod:`hil_tests.platform_monitor`), on the log's clock; each deadline miss is held against
+    them (:func:`attribute_deadline_misses`). None: no witness ran, every miss is the ECU's."""
     pose, mot, acc = run.get("SIM_TruthPose"), run.get("SIM_TruthMotion"), run.get("SIM_TruthAccel")
     status, plan = run.get("SIM_Status"), run.get("ADAS_Status")
     plan_frame = run.get("ADAS_Plan")
@@ -223,6 +231,7 @@ def compute_kpis(run: RunLog, geometry: Geometry) -> dict[str, object]:
     out["e2e_errors_by_message"] = run.e2e_by_message
     out["log_line_errors"] = len(run.line_errors)
     out["deadline_misses"] = int(np.max(plan["DeadlineMissCount"])) if len(plan) else 0
+    out.update(deadline_miss_kpis(plan, platform_stalls, int(out["deadline_misses"])))
     active = plan["ControllerState"] > 0 if len(plan) else np.zeros(0, bool)
     timed = len(plan) and np.any(plan["CycleComputeTime"] > 0)  # 0 throughout in lockstep
     nan = {"p50": math.nan, "p99": math.nan, "max": math.nan}
@@ -441,3 +450,76 @@ def course_kpis(
             worst = max(worst, float(np.max(exc)))
     out["max_gate_excursion_m"] = worst
     return out
+
+
+STATUS_PERIOD_S = 0.02
+"""The ECU's cycle (ADAS_Status is sent once per cycle)."""
+MIN_STALL_OVERLAP_S = 0.005
+"""A deadline miss is the platform's when the witness was not run for at least this long within
+the miss's window (the witness's own detection threshold)."""
+
+
+def attribute_deadline_misses(
+    status: Series,
+    stalls: Sequence[tuple[float, float, float]],
+    *,
+    period_s: float = STATUS_PERIOD_S,
+    min_overlap_s: float = MIN_STALL_OVERLAP_S,
+) -> list[dict[str, object]]:
+    """Each rise of the ECU's DeadlineMissCount, held against the platform's stalls.
+
+    A miss is counted in the first status frame after the overrun cycle; the overrun (and a
+    late start before it) lies in the two frame gaps before that frame, or at least in the
+    period before the previous frame: that window is searched for the witnesses' stalls
+    ``(start_s, end_s, stall_s)`` (:data:`hil_tests.platform_monitor.Stall`), each credited in
+    proportion to its interval's overlap. The miss is the platform's when the credit is at
+    least ``min_overlap_s`` and at least half of the frames' lateness (the longer gap's excess
+    over one period): a CPU of the machine was not run, for about as long. The ECU's own
+    otherwise. A restarted ECU counts from zero again; its first value is its rise.
+    """
+    if not len(status):
+        return []
+    count = status["DeadlineMissCount"]
+    t = status.t
+    iv = np.asarray(stalls, dtype=float).reshape(-1, 3)
+    starts, ends, amount = iv[:, 0], iv[:, 1], iv[:, 2]
+    span = np.maximum(ends - starts, 1e-9)
+    out: list[dict[str, object]] = []
+    for i in range(1, count.size):
+        rise = count[i] - count[i - 1] if count[i] >= count[i - 1] else count[i]
+        if rise <= 0:
+            continue
+        w0 = t[i - 1] - period_s if i < 2 else min(t[i - 1] - period_s, t[i - 2])
+        w1 = t[i]
+        gap = t[i] - t[i - 1] if i < 2 else max(t[i] - t[i - 1], t[i - 1] - t[i - 2])
+        inside = np.clip(np.minimum(ends, w1) - np.maximum(starts, w0), 0, None)
+        credit = float(np.sum(amount * inside / span))
+        need = max(min_overlap_s, 0.5 * (gap - period_s))
+        out.append({
+            "t_s": float(t[i] - t[0]),
+            "misses": int(rise),
+            "window_ms": round(float(w1 - w0) * 1e3, 2),
+            "stall_overlap_ms": round(credit * 1e3, 2),
+            "platform": bool(credit >= need),
+        })  # fmt: skip
+    return out
+
+
+def deadline_miss_kpis(
+    status: Series, stalls: Sequence[tuple[float, float, float]] | None, deadline_misses: int
+) -> dict[str, object]:
+    """``deadline_misses_ecu`` (the ECU's own: the check), ``deadline_misses_platform`` and the
+    attribution of every miss; with no witness every miss is the ECU's."""
+    if stalls is None:
+        return {
+            "deadline_misses_ecu": deadline_misses,
+            "deadline_misses_platform": 0,
+            "deadline_miss_attribution": None,
+        }
+    windows = attribute_deadline_misses(status, stalls)
+    platform = int(sum(w["misses"] for w in windows if w["platform"]))  # type: ignore[misc]
+    return {
+        "deadline_misses_ecu": max(deadline_misses - platform, 0),
+        "deadline_misses_platform": platform,
+        "deadline_miss_attribution": windows,
+    }

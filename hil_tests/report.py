@@ -45,11 +45,21 @@ def write_markdown(report: dict, path: Path) -> None:
         "max_speed_mps", "min_speed_mps", "final_speed_mps", "ax_min_mps2", "ax_max_mps2",
         "max_abs_ay_mps2", "max_abs_yaw_rate_dps", "max_abs_lateral_error_m",
         "rms_lateral_error_m", "min_gap_m", "tactical_sequence", "controller_states",
-        "e2e_errors", "deadline_misses", "cycle_compute_ms", "qp_solve_ms", "frames",
-        "lockstep_timeouts",
+        "e2e_errors", "deadline_misses", "deadline_misses_ecu", "deadline_misses_platform",
+        "cycle_compute_ms", "qp_solve_ms", "frames", "lockstep_timeouts", "platform_monitor",
     ):  # fmt: skip
         if k in report:
             lines.append(f"| {k} | {_fmt(report[k])} |")
+    misses = report.get("deadline_miss_attribution") or []
+    if misses:
+        lines += ["", "| deadline miss at [s] | misses | window [ms] | machine stalled [ms] | "
+                  "attributed to |", "|---|---|---|---|---|"]  # fmt: skip
+        for w in misses:
+            who = "platform" if w["platform"] else "**ECU**"
+            lines.append(
+                f"| {w['t_s']:.2f} | {w['misses']} | {w['window_ms']} | "
+                f"{w['stall_overlap_ms']} | {who} |"
+            )
     for fig in report.get("figures", []):
         lines += ["", f"![{Path(fig).stem}]({Path(fig).name})"]
     path.write_text("\n".join(lines) + "\n")

@@ -46,10 +46,13 @@ from hil_tests.checks import (
     parse_sections,
 )
 from hil_tests.kpi import Geometry, compute_kpis, read_run_log
+from hil_tests.platform_monitor import Stall, read_stalls
 from plant_sim.faults import ProcessFault
 from plant_sim.scenario import Scenario, load_scenario
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
+PLATFORM_STALLS_FILES = "platform-stalls.cpu*.jsonl"
+"""The platform witnesses' records of a realtime run (one per CPU), beside its log."""
 BIN = Path(sys.executable).parent
 
 
@@ -141,6 +144,16 @@ def _terminate(procs: dict[str, subprocess.Popen], sig: int = signal.SIGTERM, wa
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
+
+
+def _wait_ready(ready: Path, proc: subprocess.Popen, timeout_s: float = 10.0) -> bool:
+    """Wait until a child touches its ready file; False if it exits or times out first."""
+    end = time.monotonic() + timeout_s
+    while not ready.exists():
+        if proc.poll() is not None or time.monotonic() > end:
+            return ready.exists()
+        time.sleep(0.01)
+    return True
 
 
 def _continue(p: subprocess.Popen | None) -> None:
@@ -276,7 +289,7 @@ def run_scenario(
     ready.unlink(missing_ok=True)
     logger_stats = out_dir / "logger-stats.json"
     injector_stats = out_dir / "injector-stats.json"
-    for f in (logger_stats, injector_stats):
+    for f in (logger_stats, injector_stats, *out_dir.glob(PLATFORM_STALLS_FILES)):
         f.unlink(missing_ok=True)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     procs: dict[str, subprocess.Popen] = {}
@@ -328,6 +341,24 @@ def run_scenario(
 
     try:
         clock = "lockstep" if mode == "lockstep" else "wall"
+        if mode == "realtime":
+            # independent witnesses of stalls of the machine (hil_tests.platform_monitor), one
+            # pinned to each CPU, at the ECU's priority: they tell a paused VM from the ECU's
+            # own overrun
+            for cpu in sorted(os.sched_getaffinity(0)):
+                name = f"platform-monitor.cpu{cpu}"
+                files[name] = (out_dir / f"{name}.out").open("w")
+                pm_ready = out_dir / f".{name}-ready"
+                pm_ready.unlink(missing_ok=True)
+                procs[name] = subprocess.Popen(
+                    [sys.executable, "-m", "hil_tests.platform_monitor", "--cpu", str(cpu),
+                     "--out", str(out_dir / f"platform-stalls.cpu{cpu}.jsonl"),
+                     "--ready-file", str(pm_ready)],
+                    stdout=files[name], stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                    env=env,
+                )  # fmt: skip
+                if not _wait_ready(pm_ready, procs[name]):
+                    raise RuntimeError(f"{name} did not start (see {out_dir / name}.out)")
         if logger == "candump":
             # can-utils' own logger on a SocketCAN interface (the real-vcan0 tier)
             spec = parse_bus_spec(bus_spec)
@@ -349,11 +380,7 @@ def run_scenario(
                 stdout=files["logger"], stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                 env=env, preexec_fn=bench_prio,
             )  # fmt: skip
-            for _ in range(1000):
-                if ready.exists() or procs["logger"].poll() is not None:
-                    break
-                time.sleep(0.01)
-            if not ready.exists():
+            if not _wait_ready(ready, procs["logger"]):
                 raise RuntimeError(f"the logger did not start (see {out_dir / 'logger.out'})")
         progress.start()
         if faults.injector.needed:
@@ -412,6 +439,7 @@ def run_scenario(
         _terminate({k: v for k, v in procs.items() if k in ("ecu", "plant", "injector")})
         time.sleep(0.2)
         _terminate({k: v for k, v in procs.items() if k == "logger"}, signal.SIGINT)
+        _terminate({k: v for k, v in procs.items() if k.startswith("platform-monitor")})
         progress.stop_event.set()
         for f in files.values():
             f.close()
@@ -424,6 +452,8 @@ def run_scenario(
     report = build_report(sc, path, log, mode, wall_s, codes, checks)
     report["interrupted"] = interrupted
     report["failure"] = failure
+    if mode == "realtime":
+        report["platform_monitor"] = _platform_summary(out_dir)
     if proc_faults is not None:
         report["process_fault_actions"] = proc_faults.events
     accounting = frame_accounting(out_dir, procs, proc_faults)
@@ -533,16 +563,24 @@ def geometry_of(sc: Scenario) -> Geometry:
     )
 
 
-def judge_log(log: Path, scenario: str | Path, *, realtime: bool | None = None) -> dict:
+def judge_log(
+    log: Path,
+    scenario: str | Path,
+    *,
+    realtime: bool | None = None,
+    platform_stalls: list[Path] | None = None,
+) -> dict:
     """KPIs and checks of any candump log of a run of ``scenario`` (``canlog kpi``).
 
     ``realtime`` (deadline checks) defaults to what the log says: the SIM_Sync mode.
+    ``platform_stalls``: the platform witnesses' records of that run; by default the
+    ``platform-stalls.cpu*.jsonl`` beside the log, if there are any.
     """
     path = scenario_path(str(scenario))
     sc = load_scenario(path)
     _, checks = scenario_sections(path, sc)
     run = read_run_log(log)
-    kpis = compute_kpis(run, geometry_of(sc))
+    kpis = compute_kpis(run, geometry_of(sc), _platform_stalls(log, platform_stalls))
     if realtime is None:
         realtime = bool(len(run.get("ADAS_Status")) and kpis["cycle_compute_ms"]["p50"] > 0)
     results = evaluate(kpis, checks, realtime=realtime)
@@ -584,9 +622,30 @@ def _exit_codes_ok(codes: dict[str, int | None]) -> bool:
     return True
 
 
+def _platform_stalls(log: Path, paths: list[Path] | None) -> list[Stall] | None:
+    """The stall intervals of the platform witnesses that watched the run of ``log``: the
+    given files, or those beside the log; None if there are none."""
+    paths = paths if paths is not None else sorted(log.parent.glob(PLATFORM_STALLS_FILES))
+    if not paths:
+        return None
+    return sorted(iv for p in paths for iv in read_stalls(p)[0])
+
+
+def _platform_summary(out_dir: Path) -> dict[str, object]:
+    """What the witnesses of a run saw, per CPU: stalls, their total and the worst lateness."""
+    per_cpu: dict[str, object] = {}
+    for p in sorted(out_dir.glob(PLATFORM_STALLS_FILES)):
+        cpu = p.name.split(".")[1]
+        try:
+            per_cpu[cpu] = read_stalls(p)[1]
+        except ValueError as exc:
+            per_cpu[cpu] = {"error": str(exc)}
+    return per_cpu
+
+
 def build_report(sc, path, log, mode, wall_s, codes, checks) -> dict:
     run = read_run_log(log)
-    kpis = compute_kpis(run, geometry_of(sc))
+    kpis = compute_kpis(run, geometry_of(sc), _platform_stalls(log, None))
     results = evaluate(kpis, checks, realtime=(mode == "realtime"))
     fault_results, reactions = _fault_checks(run, checks)
     results += fault_results

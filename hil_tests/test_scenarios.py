@@ -4,6 +4,7 @@ every run judged from its candump log (``hil run``)."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -98,18 +99,22 @@ def test_lockstep_runs_are_bit_identical(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="open (issue 7): on this 2-core VM about half the realtime T4 runs have 1-3 deadline "
-    "misses in ~1230 cycles: a cycle suddenly takes 30-220 ms, mostly CPU time of the ECU's own "
-    "thread, in whichever stage is running (rx, control, tx; not the QP: its solve time stays "
-    "< 0.3 ms), or the process is not run for 20-60 ms; the cause is not found. Compute p50 "
-    "4-5 ms, p99 8-11 ms otherwise; every other assertion here passes",
-    strict=False,
-)
 def test_t4_realtime_no_deadline_misses_and_command_jitter(tmp_path):
+    """Zero deadline misses of the ECU's own. A miss inside a stall of the whole machine (the
+    VM not run by its host: the bench's platform witness, an independent process at the ECU's
+    priority, was not run either, for about as long) is reported as the platform's; on this
+    VM such stalls of 20-150 ms come about once in 30 s, idle or not (docs/timing.md)."""
     rc, report, out = hil_run("t4_overtake_straight", tmp_path, "--realtime", "--no-figures")
     assert report, out
-    assert report["deadline_misses"] == 0
+    witnesses = report["platform_monitor"]  # one per CPU
+    assert len(witnesses) == len(os.sched_getaffinity(0)), witnesses
+    assert all(w["wakes"] > 5000 for w in witnesses.values()), witnesses
+    print(
+        f"deadline misses: {report['deadline_misses']} in all, "
+        f"{report['deadline_misses_platform']} inside machine stalls "
+        f"({report['platform_monitor']}); attribution {report['deadline_miss_attribution']}"
+    )
+    assert report["deadline_misses_ecu"] == 0, report["deadline_miss_attribution"]
     assert not report["collision"]
     assert report["tactical_sequence"][:4] == [
         "FOLLOW", "LANE_CHANGE", "LANE_KEEP_PASS", "RETURN_BACK",

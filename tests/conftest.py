@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -57,3 +58,11 @@ def run(args: list[str], timeout: float = 60, **kw) -> subprocess.CompletedProce
         env=env,
         **kw,
     )
+
+
+def wait_for_file(path: Path, timeout_s: float = 5.0) -> bool:
+    """Poll until ``path`` exists (a child's ready file); whether it does."""
+    end = time.monotonic() + timeout_s
+    while not path.exists() and time.monotonic() < end:
+        time.sleep(0.01)
+    return path.exists()

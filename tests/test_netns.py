@@ -9,7 +9,7 @@ import uuid
 
 import pytest
 
-from tests.conftest import run, script
+from tests.conftest import run, script, wait_for_file
 
 CANBUS = script("canbus")
 
@@ -62,7 +62,6 @@ def test_persistent_bus_shared_by_two_attached_processes(bus_name, tmp_path):
         """
     )
     import subprocess
-    import time
 
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     recv = subprocess.Popen(
@@ -70,11 +69,7 @@ def test_persistent_bus_shared_by_two_attached_processes(bus_name, tmp_path):
         stdout=subprocess.PIPE, text=True, env=env,
     )  # fmt: skip
     try:
-        for _ in range(500):
-            if ready.exists():
-                break
-            time.sleep(0.01)
-        assert ready.exists(), "receiver did not start"
+        assert wait_for_file(ready), "receiver did not start"
         res = run([CANBUS, "exec", "--name", bus_name, "--", script("python"), "-c", tx])
         assert res.returncode == 0, res.stderr
         out, _ = recv.communicate(timeout=20)

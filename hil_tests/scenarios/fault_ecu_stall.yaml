@@ -19,5 +19,7 @@ checks:
   max_status_frames_per_cycle: 3   # no catch-up burst after SIGCONT (15 slots were missed;
                                    # an overrun cycle and the next may share one window)
   deadline_misses: {min: 1, max: 4}
+  deadline_misses_ecu: {min: 1, max: 4}   # the machine ran on (the platform witness was not
+                                          # stalled): the misses are the ECU's, not explained away
   ax_min_mps2: {min: -3.0}
   steer_within_monitor: true
