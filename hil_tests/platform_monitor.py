@@ -155,6 +155,19 @@ def read_stalls(path: Path) -> tuple[list[Stall], dict[str, Any] | None]:
     return stalls, summary
 
 
+STALL_FILES = "platform-stalls.cpu*.jsonl"
+"""The witnesses' records of a realtime run (one per CPU), beside its log."""
+
+
+def stalls_of_run(log: Path, paths: list[Path] | None = None) -> list[Stall] | None:
+    """The stalls the witnesses of the run of ``log`` saw, sorted: those of the given files, or
+    of the files beside the log; None if there are none (no witness ran)."""
+    paths = paths if paths is not None else sorted(log.parent.glob(STALL_FILES))
+    if not paths:
+        return None
+    return sorted(iv for p in paths for iv in read_stalls(p)[0])
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True, help="stall records (JSON lines)")

@@ -12,6 +12,7 @@ import numpy as np
 from ecu.road import load_road
 from ecu.tactical import TacticalState
 from hil_tests.kpi import read_run_log
+from hil_tests.platform_monitor import stalls_of_run
 from plant_sim.scenario import Scenario
 
 
@@ -117,6 +118,16 @@ def write_figures(log: Path, sc: Scenario, out_dir: Path) -> list[str]:
         ax2 = a[1]
         ax2.plot(st.t - t0, 1e3 * st["CycleComputeTime"], label="cycle compute")
         ax2.plot(st.t - t0, 1e3 * st["QpSolveTime"], label="control QP solve")
+        stalls = stalls_of_run(log)
+        if stalls:
+            # a CPU of the machine not run (the platform witnesses), as long as the bar is tall
+            iv = np.asarray(stalls)
+            ax2.vlines(iv[:, 0] - t0, 0.0, 1e3 * iv[:, 2], color="tab:red", lw=1.5,
+                       label="machine stalled (witness), ms")  # fmt: skip
+        miss = np.flatnonzero(np.diff(st["DeadlineMissCount"]) > 0) + 1
+        if miss.size:
+            ax2.plot(st.t[miss] - t0, 1e3 * st["CycleComputeTime"][miss], "kx",
+                     label="deadline miss")  # fmt: skip
         ax2.set_ylabel("ms")
         ax2.set_title("computation per cycle")
         ax2.legend()

@@ -46,13 +46,11 @@ from hil_tests.checks import (
     parse_sections,
 )
 from hil_tests.kpi import Geometry, compute_kpis, read_run_log
-from hil_tests.platform_monitor import Stall, read_stalls
+from hil_tests.platform_monitor import STALL_FILES, read_stalls, stalls_of_run
 from plant_sim.faults import ProcessFault
 from plant_sim.scenario import Scenario, load_scenario
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
-PLATFORM_STALLS_FILES = "platform-stalls.cpu*.jsonl"
-"""The platform witnesses' records of a realtime run (one per CPU), beside its log."""
 BIN = Path(sys.executable).parent
 
 
@@ -289,7 +287,7 @@ def run_scenario(
     ready.unlink(missing_ok=True)
     logger_stats = out_dir / "logger-stats.json"
     injector_stats = out_dir / "injector-stats.json"
-    for f in (logger_stats, injector_stats, *out_dir.glob(PLATFORM_STALLS_FILES)):
+    for f in (logger_stats, injector_stats, *out_dir.glob(STALL_FILES)):
         f.unlink(missing_ok=True)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     procs: dict[str, subprocess.Popen] = {}
@@ -580,7 +578,7 @@ def judge_log(
     sc = load_scenario(path)
     _, checks = scenario_sections(path, sc)
     run = read_run_log(log)
-    kpis = compute_kpis(run, geometry_of(sc), _platform_stalls(log, platform_stalls))
+    kpis = compute_kpis(run, geometry_of(sc), stalls_of_run(log, platform_stalls))
     if realtime is None:
         realtime = bool(len(run.get("ADAS_Status")) and kpis["cycle_compute_ms"]["p50"] > 0)
     results = evaluate(kpis, checks, realtime=realtime)
@@ -622,19 +620,10 @@ def _exit_codes_ok(codes: dict[str, int | None]) -> bool:
     return True
 
 
-def _platform_stalls(log: Path, paths: list[Path] | None) -> list[Stall] | None:
-    """The stall intervals of the platform witnesses that watched the run of ``log``: the
-    given files, or those beside the log; None if there are none."""
-    paths = paths if paths is not None else sorted(log.parent.glob(PLATFORM_STALLS_FILES))
-    if not paths:
-        return None
-    return sorted(iv for p in paths for iv in read_stalls(p)[0])
-
-
 def _platform_summary(out_dir: Path) -> dict[str, object]:
     """What the witnesses of a run saw, per CPU: stalls, their total and the worst lateness."""
     per_cpu: dict[str, object] = {}
-    for p in sorted(out_dir.glob(PLATFORM_STALLS_FILES)):
+    for p in sorted(out_dir.glob(STALL_FILES)):
         cpu = p.name.split(".")[1]
         try:
             per_cpu[cpu] = read_stalls(p)[1]
@@ -645,7 +634,7 @@ def _platform_summary(out_dir: Path) -> dict[str, object]:
 
 def build_report(sc, path, log, mode, wall_s, codes, checks) -> dict:
     run = read_run_log(log)
-    kpis = compute_kpis(run, geometry_of(sc), _platform_stalls(log, None))
+    kpis = compute_kpis(run, geometry_of(sc), stalls_of_run(log))
     results = evaluate(kpis, checks, realtime=(mode == "realtime"))
     fault_results, reactions = _fault_checks(run, checks)
     results += fault_results

@@ -104,8 +104,10 @@ def test_t4_realtime_no_deadline_misses_and_command_jitter(tmp_path):
     VM not run by its host: the bench's platform witness, an independent process at the ECU's
     priority, was not run either, for about as long) is reported as the platform's; on this
     VM such stalls of 20-150 ms come about once in 30 s, idle or not (docs/timing.md)."""
-    rc, report, out = hil_run("t4_overtake_straight", tmp_path, "--realtime", "--no-figures")
+    rc, report, out = hil_run("t4_overtake_straight", tmp_path, "--realtime")
     assert report, out
+    # the compute panel marks the misses and the witnessed stalls
+    assert (tmp_path / "signals.png").stat().st_size > 10_000
     witnesses = report["platform_monitor"]  # one per CPU
     assert len(witnesses) == len(os.sched_getaffinity(0)), witnesses
     assert all(w["wakes"] > 5000 for w in witnesses.values()), witnesses
