@@ -634,7 +634,13 @@ def _platform_summary(out_dir: Path) -> dict[str, object]:
 
 def build_report(sc, path, log, mode, wall_s, codes, checks) -> dict:
     run = read_run_log(log)
-    kpis = compute_kpis(run, geometry_of(sc), stalls_of_run(log))
+    try:
+        stalls, stalls_error = stalls_of_run(log), None
+    except ValueError as exc:  # a damaged witness file: every miss stays the ECU's
+        stalls, stalls_error = None, str(exc)
+    kpis = compute_kpis(run, geometry_of(sc), stalls)
+    if stalls_error is not None:
+        kpis["platform_stalls_error"] = stalls_error
     results = evaluate(kpis, checks, realtime=(mode == "realtime"))
     fault_results, reactions = _fault_checks(run, checks)
     results += fault_results

@@ -215,3 +215,24 @@ def test_the_default_realtime_check_is_on_the_ecus_own_misses():
     assert "deadline_misses_ecu" not in {
         r.name for r in evaluate(kpis, ChecksSection(), realtime=False)
     }
+
+
+def test_a_damaged_witness_file_is_reported_and_blames_the_ecu(tmp_path):
+    """The report is still written: the error says which line, and with no usable witness
+    record every miss stays the ECU's."""
+    import shutil
+
+    from hil_tests.replay import REFERENCE_DIR
+    from hil_tests.runner import build_report, scenario_path
+    from hil_tests.runner import scenario_sections as sections
+    from plant_sim.scenario import load_scenario
+
+    log = tmp_path / "candump.log.gz"  # a real T4 log (lockstep: no miss to attribute)
+    shutil.copy(REFERENCE_DIR / "t4_overtake_straight.log.gz", log)
+    (tmp_path / "platform-stalls.cpu0.jsonl").write_text('{"wall_s": 1.0, "stall_ms": 5}\nbad\n')
+    path = scenario_path("t4_overtake_straight")
+    sc = load_scenario(path)
+    report = build_report(sc, path, log, "realtime", 1.0, {"plant": 0}, sections(path, sc)[1])
+    assert "platform-stalls.cpu0.jsonl:2" in report["platform_stalls_error"]
+    assert report["deadline_miss_attribution"] is None
+    assert report["deadline_misses_ecu"] == report["deadline_misses"]
