@@ -103,7 +103,7 @@ def test_t4_realtime_no_deadline_misses_and_command_jitter(tmp_path):
     """Zero deadline misses of the ECU's own. A miss inside a stall of the whole machine (the
     VM not run by its host: the bench's platform witness, an independent process at the ECU's
     priority, was not run either, for about as long) is reported as the platform's; on this
-    VM such stalls of 20-150 ms come about once in 30 s, idle or not (docs/timing.md)."""
+    VM stalls of 20-160 ms come about once a minute, idle or not (docs/timing.md)."""
     rc, report, out = hil_run("t4_overtake_straight", tmp_path, "--realtime")
     assert report, out
     # the compute panel marks the misses and the witnessed stalls
