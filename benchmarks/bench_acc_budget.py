@@ -61,7 +61,7 @@ def record_problems() -> tuple[list[tuple], object]:
     acc_module.AccMpc._model_for = tagging_model_for
     try:
         meta = json.loads((bench_ecu.REFERENCE_DIR / f"{bench_ecu.SCENARIO}.json").read_text())
-        bench_ecu.run_once(bench_ecu.REFERENCE_DIR / f"{bench_ecu.SCENARIO}.log.gz", meta)
+        bench_ecu.run_detailed(bench_ecu.REFERENCE_DIR / f"{bench_ecu.SCENARIO}.log.gz", meta)
     finally:
         mpc_module.CondensedMpcQp.solve = solve
         acc_module.AccMpc._model_for = init

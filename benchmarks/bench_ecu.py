@@ -38,8 +38,10 @@ import numpy as np  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from benchmarks.suite import summary  # noqa: E402
 from dbc.codec import CanDatabase  # noqa: E402
-from ecu.app import CYCLE_STAGES, EcuApp, Overrides  # noqa: E402
+from ecu.app import CYCLE_STAGES, EcuApp  # noqa: E402
+from ecu.cli import build_parser, overrides_from  # noqa: E402
 from ecu.ecu_config import load_ecu_config  # noqa: E402
 from ecu.replay import ReplayBus, read_frames  # noqa: E402
 from ecu.road import load_road  # noqa: E402
@@ -80,56 +82,14 @@ class _TimedApp(EcuApp):
 
 
 def scenario_ecu_args(name: str) -> list[str]:
-    """The ECU's arguments for a bundled scenario, as ``hil run`` derives them."""
+    """The ``ecu`` arguments ``hil run`` gives for a bundled scenario (map and ``ecu`` section)."""
     from hil_tests.checks import parse_sections
     from hil_tests.runner import scenario_path
     from plant_sim.scenario import load_scenario
 
     sc = load_scenario(scenario_path(name))
     ecu, _ = parse_sections(sc.ecu, sc.checks)
-    args = ["--map", str(Path(sc.map_path).resolve())]
-    if ecu.desired_speed_mps is not None:
-        args += ["--max-speed", str(ecu.desired_speed_mps)]
-    if ecu.lateral_accel_max_mps2 is not None:
-        args += ["--max-lat-accel", str(ecu.lateral_accel_max_mps2)]
-    if ecu.controller is not None:
-        args += ["--controller", ecu.controller]
-    if not ecu.planning:
-        args.append("--no-planning")
-    if not ecu.overtaking:
-        args.append("--no-overtaking")
-    if ecu.config is not None:
-        args += ["--config", str((Path(sc.source_dir) / ecu.config).resolve())]
-    return args
-
-
-def _parse_ecu_args(args: list[str]) -> dict[str, str | bool]:
-    flags = {"--no-planning", "--no-overtaking"}
-    opt: dict[str, str | bool] = {}
-    i = 0
-    while i < len(args):
-        if args[i] in flags:
-            opt[args[i]] = True
-            i += 1
-        else:
-            opt[args[i]] = args[i + 1]
-            i += 2
-    return opt
-
-
-def _float_or_none(v: str | bool | None) -> float | None:
-    return None if v is None else float(v)
-
-
-def _summary(values_s) -> dict[str, float]:
-    ms = np.asarray(values_s, dtype=float) * 1e3
-    return {
-        "p50": float(np.median(ms)),
-        "p99": float(np.percentile(ms, 99)),
-        "max": float(ms.max()),
-        "mean": float(ms.mean()),
-        "n": int(ms.size),
-    }
+    return ["--map", str(Path(sc.map_path).resolve()), *ecu.cli_args(Path(sc.source_dir))]
 
 
 def run_detailed(log: Path, meta: dict, max_seconds: float | None = None) -> dict[str, list]:
@@ -140,23 +100,16 @@ def run_detailed(log: Path, meta: dict, max_seconds: float | None = None) -> dic
     if max_seconds is not None:
         frames = [f for f in frames if f.timestamp <= max_seconds]
     own = {s.frame_id for s in CanDatabase().messages_sent_by("ADAS_ECU")}
-    opt = _parse_ecu_args(list(meta["ecu_args"]))
-    config = opt.get("--config")
+    opt = build_parser().parse_args(list(meta["ecu_args"]))  # parsed as ``ecu`` parses them
     bus = ReplayBus(frames, own)
     try:
         app = _TimedApp(
-            load_ecu_config(REPO / config) if isinstance(config, str) else load_ecu_config(),
+            load_ecu_config(REPO / opt.config) if opt.config else load_ecu_config(),
             load_vehicle(REPO / "config/vehicles/e_class_sedan.yaml"),
-            load_road(REPO / str(opt["--map"])),
+            load_road(REPO / opt.map),
             bus,
             lockstep=True,
-            overrides=Overrides(  # absent: the calibration's value, as ``ecu`` does
-                desired_speed_mps=_float_or_none(opt.get("--max-speed")),
-                lateral_accel_max_mps2=_float_or_none(opt.get("--max-lat-accel")),
-                controller=opt.get("--controller"),  # type: ignore[arg-type]
-                planning=not opt.get("--no-planning", False),
-                overtaking=not opt.get("--no-overtaking", False),
-            ),
+            overrides=overrides_from(opt),
             log=io.StringIO(),
         )
         app.run()
@@ -184,35 +137,6 @@ def run_detailed(log: Path, meta: dict, max_seconds: float | None = None) -> dic
         "deadline_misses": app.stats.deadline_misses,
         "fallback_cycles": app.stats.fallback_cycles,
     }
-
-
-def run_once(log: Path, meta: dict) -> np.ndarray:
-    frames, _ = read_frames(log)
-    own = {s.frame_id for s in CanDatabase().messages_sent_by("ADAS_ECU")}
-    bus = ReplayBus(frames, own)
-    args = meta["ecu_args"]
-    opt = {args[i]: args[i + 1] for i in range(0, len(args), 2)}
-    app = _TimedApp(
-        load_ecu_config(),
-        load_vehicle(REPO / "config/vehicles/e_class_sedan.yaml"),
-        load_road(REPO / opt["--map"]),
-        bus,
-        lockstep=True,
-        overrides=Overrides(
-            desired_speed_mps=float(opt.get("--max-speed", 25.0)),
-            lateral_accel_max_mps2=float(opt.get("--max-lat-accel", 4.9)),
-        ),
-        log=io.StringIO(),
-    )
-    try:
-        app.run()
-    finally:
-        bus.shutdown()
-    import gc
-
-    gc.enable()
-    gc.unfreeze()
-    return np.asarray(app.cycle_times_s[1:]) * 1e3  # the first cycle builds the MPC
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -258,13 +182,13 @@ def main(argv: list[str] | None = None) -> int:
     result["scenario"] = meta.get("scenario")
     result["ecu_args"] = list(meta["ecu_args"])
     result["stages_ms"] = {
-        "rx_decode": _summary(rx_decode),
-        **{k: _summary(v) for k, v in stages.items()},
+        "rx_decode": summary(rx_decode, 1e3),
+        **{k: summary(v, 1e3) for k, v in stages.items()},
     }
-    result["cycle_with_rx_decode_ms"] = _summary(ms / 1e3 + rx_decode)
-    result["mpc_qp_solve_ms"] = _summary(np.concatenate([d["qp_solve"] for d in details]))
+    result["cycle_with_rx_decode_ms"] = summary(ms / 1e3 + rx_decode, 1e3)
+    result["mpc_qp_solve_ms"] = summary(np.concatenate([d["qp_solve"] for d in details]), 1e3)
     plans = np.concatenate([d["plan"] for d in details])
-    result["planner_compute_ms"] = _summary(plans) if plans.size else None
+    result["planner_compute_ms"] = summary(plans, 1e3) if plans.size else None
     result["fallback_cycles"] = int(sum(d["fallback_cycles"] for d in details))
     result["replay_matches_recording"] = all(
         d["first_mismatching_ecu_frame"] is None for d in details

@@ -23,9 +23,13 @@ import json  # noqa: E402
 import signal  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import TYPE_CHECKING  # noqa: E402
 
 from dbc.bus import DEFAULT_BUS_SPEC, BusSpecError, open_bus  # noqa: E402
 from dbc.cli_util import ignore_late_stop_signals, parse_cli  # noqa: E402
+
+if TYPE_CHECKING:
+    from ecu.app import Overrides
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -71,12 +75,26 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def overrides_from(args: argparse.Namespace) -> Overrides:
+    """The per-run settings of a parsed ``ecu`` command line (absent: the calibration's)."""
+    from ecu.app import Overrides
+
+    return Overrides(
+        desired_speed_mps=args.max_speed,
+        lateral_accel_max_mps2=args.max_lat_accel,
+        lateral_jerk_max_mps3=args.max_lat_jerk,
+        controller=args.controller,
+        planning=not args.no_planning,
+        overtaking=not args.no_overtaking,
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_cli(build_parser(), argv)
     if args.max_lat_jerk is not None and not 0 < args.max_lat_jerk < float("inf"):
         print(f"ecu: --max-lat-jerk must be > 0, got {args.max_lat_jerk}", file=sys.stderr)
         return 2
-    from ecu.app import Overrides, build_app
+    from ecu.app import build_app
     from ecu.config import ConfigError
     from ecu.ecu_config import DEFAULT_ECU_CONFIG, load_ecu_config
 
@@ -102,14 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"ecu: cannot read {args.replay}: {exc.strerror}", file=sys.stderr)
         return 2
-    overrides = Overrides(
-        desired_speed_mps=args.max_speed,
-        lateral_accel_max_mps2=args.max_lat_accel,
-        lateral_jerk_max_mps3=args.max_lat_jerk,
-        controller=args.controller,
-        planning=not args.no_planning,
-        overtaking=not args.no_overtaking,
-    )
+    overrides = overrides_from(args)
     try:
         app = build_app(
             cfg, str(args.vehicle), str(args.map), bus, lockstep=args.lockstep,

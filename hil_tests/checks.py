@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -73,6 +74,26 @@ class EcuSection:
     """False: the tactical layer never changes lanes (pure following / ACC scenarios)."""
     config: str | None = None
     """An ECU calibration file other than config/ecu/ecu.yaml (relative to the scenario)."""
+
+    def cli_args(self, source_dir: Path) -> list[str]:
+        """The ``ecu`` options that run the ECU as this section says (``--map`` aside); the
+        calibration file resolved against the scenario's folder ``source_dir``."""
+        args: list[str] = []
+        for flag, value in (
+            ("--max-speed", self.desired_speed_mps),
+            ("--max-lat-accel", self.lateral_accel_max_mps2),
+            ("--max-lat-jerk", self.lateral_jerk_max_mps3),
+            ("--controller", self.controller),
+        ):
+            if value is not None:
+                args += [flag, str(value)]
+        if not self.planning:
+            args.append("--no-planning")
+        if not self.overtaking:
+            args.append("--no-overtaking")
+        if self.config is not None:
+            args += ["--config", str((source_dir / self.config).resolve())]
+        return args
 
 
 KPI_NAMES = (

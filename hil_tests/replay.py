@@ -65,10 +65,7 @@ def record(seconds: float) -> Path:
     with gzip.open(ref, "wt", encoding="ascii") as fh:
         fh.write("\n".join(kept) + "\n")
     args = ["--map", str(sc.map_path.resolve().relative_to(REPO))]
-    if ecu.desired_speed_mps is not None:
-        args += ["--max-speed", str(ecu.desired_speed_mps)]
-    if ecu.lateral_accel_max_mps2 is not None:
-        args += ["--max-lat-accel", str(ecu.lateral_accel_max_mps2)]
+    args += ecu.cli_args(Path(sc.source_dir))
     meta = {"scenario": SCENARIO, "seconds": seconds, "steps": n_sync, "ecu_args": args}
     (REFERENCE_DIR / f"{SCENARIO}.json").write_text(json.dumps(meta, indent=2) + "\n")
     return ref

@@ -311,20 +311,7 @@ def run_scenario(
                "--map", str(sc.map_path)]  # fmt: skip
     if mode == "lockstep":
         ecu_cmd.append("--lockstep")
-    if ecu_sec.desired_speed_mps is not None:
-        ecu_cmd += ["--max-speed", str(ecu_sec.desired_speed_mps)]
-    if ecu_sec.lateral_accel_max_mps2 is not None:
-        ecu_cmd += ["--max-lat-accel", str(ecu_sec.lateral_accel_max_mps2)]
-    if ecu_sec.lateral_jerk_max_mps3 is not None:
-        ecu_cmd += ["--max-lat-jerk", str(ecu_sec.lateral_jerk_max_mps3)]
-    if ecu_sec.controller is not None:
-        ecu_cmd += ["--controller", ecu_sec.controller]
-    if not ecu_sec.planning:
-        ecu_cmd.append("--no-planning")
-    if not ecu_sec.overtaking:
-        ecu_cmd.append("--no-overtaking")
-    if ecu_sec.config is not None:
-        ecu_cmd += ["--config", str(Path(sc.source_dir) / ecu_sec.config)]
+    ecu_cmd += ecu_sec.cli_args(Path(sc.source_dir))
     ecu_cmd += ecu_args or []
 
     def start_ecu(name: str) -> subprocess.Popen:
