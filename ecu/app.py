@@ -720,18 +720,16 @@ class EcuApp:
                     max(stall_trace_s - (clock.now() - slot.deadline_s), 1e-3)
                 )
             ru_start = resource.getrusage(resource.RUSAGE_THREAD)
-            cpu_start = time.thread_time()
             self.cycle(now_s, self.rx.sync_step or 0, t_start)
-            cpu_s = time.thread_time() - cpu_start
             if stall_trace_s is not None:
                 faulthandler.cancel_dump_traceback_later()
             missed = sched.finish(slot)
             steal_after = steal.read()
             if missed:
                 self.stats.deadline_misses += 1
-                ru = resource.getrusage(resource.RUSAGE_THREAD)
+                ru = rusage_delta(ru_start, resource.getrusage(resource.RUSAGE_THREAD))
                 self._classify_miss(
-                    now_s, slot.deadline_s, woke_s, clock.now(), cpu_s, rusage_delta(ru_start, ru),
+                    now_s, slot.deadline_s, woke_s, clock.now(), ru,
                     steal_delta_ms(steal_before, steal_after),
                 )  # fmt: skip
             steal_before = steal_after
@@ -746,7 +744,6 @@ class EcuApp:
         slot_start: float,
         woke_s: float,
         end_s: float,
-        cpu_s: float,
         rusage: dict[str, float],
         steal_ms: list[float],
     ) -> None:
@@ -759,7 +756,8 @@ class EcuApp:
         as CPU time of the running thread, and steal time need not show it. The bench's
         platform witnesses (hil_tests/platform_monitor.py, docs/timing.md) tell the two apart
         from outside."""
-        own = cpu_s > self.cfg.loop.compute_budget_s
+        cpu_ms = rusage["user_ms"] + rusage["sys_ms"]  # the loop thread's CPU time this cycle
+        own = cpu_ms > self.cfg.loop.compute_budget_s * 1e3
         if own:
             self.stats.own_overruns += 1
         else:
@@ -771,7 +769,7 @@ class EcuApp:
             cause="compute" if own else "platform_stall",
             woke_late_ms=round((woke_s - slot_start) * 1e3, 2),
             compute_ms=round(self.stats.compute_s * 1e3, 2),
-            cpu_ms=round(cpu_s * 1e3, 2),
+            cpu_ms=round(cpu_ms, 2),
             cycle_ms=round((end_s - slot_start) * 1e3, 2),
             stages_ms={k: round(v * 1e3, 2) for k, v in self.stats.stage_s.items()},
             thread=rusage,
