@@ -24,9 +24,13 @@ the comparison with the alternatives):
    friction circle replaced by acceleration bounds evaluated on the envelope,
    |a_i| ≤ sqrt(r² - (κ b_env)²) (an inner approximation: since b ≤ b_env, a_y ≤ κ b_env, the
    exact circle holds at every point). The jerk term uses the natural-spline second
-   derivative of b (Appendix 1) as an auxiliary variable with the constant tridiagonal
-   constraint T m = R b. Every matrix is constant for a grid size: OSQP is set up once and
-   each plan only updates q, l, u (no refactorisation), warm-started.
+   derivative of b (Appendix 1) as an auxiliary variable with the tridiagonal constraint
+   T m = R b, on the points' own arc-length intervals: a planned path's points are not evenly
+   spaced in ℓ (an offset path is longer on the outside of a bend), and an evenly spaced
+   spline there makes b smooth in the point index, so the physical acceleration
+   (b_{i+1} - b_i) / (2 Δℓ_i) ripples with the spacing. OSQP is set up once per point count;
+   each plan updates q, l, u and, when the intervals changed, the spline rows of A and the
+   cell weights of P in place (a refactorisation, no new workspace), warm-started.
 
 Tracking target: the paper tracks v_max; here the target is the envelope b_env (v_max made
 dynamically reachable), so a step in the speed limit is approached smoothly. In following
@@ -45,7 +49,7 @@ import osqp
 import scipy.sparse as sp
 
 from ecu.planning_config import SpeedConfig
-from ecu.spline import derivative_systems
+from ecu.spline import second_derivative_bands, second_derivative_system, tridiagonal
 
 __all__ = ["SpeedPlanner", "SpeedResult", "speed_envelope"]
 
@@ -131,47 +135,112 @@ def speed_envelope(
     return np.asarray(free), np.asarray(env), feasible
 
 
+def _cost_weights(
+    h: np.ndarray, w_track: float, w_jerk: float, v_ref: float
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Eq. 24's cost as P's diagonal on the points' own intervals Δℓ_i.
+
+    Returns (p_b, p_m, Δs̄): the weights of b_i and of m_i, and the mean interval Δs̄. The
+    spline variable m is in grid units, m = Δs̄² b'' (well scaled for the solver), so the
+    jerk weight carries 1/Δs̄⁴. Each point's quadrature weight is its cell, (Δℓ_{i-1} + Δℓ_i)/2
+    (the end points: their one interval); equal intervals give Δs̄ everywhere.
+    """
+    ds = float(np.mean(h))
+    cell = np.empty(h.size + 1)
+    cell[1:-1] = 0.5 * (h[:-1] + h[1:])
+    cell[0], cell[-1] = h[0], h[-1]
+    p_b = 2.0 * w_track * cell / (4.0 * v_ref * v_ref)  # ∫ (v - v_tgt)² ds, linearised
+    p_m = 2.0 * w_jerk * cell * v_ref / (4.0 * ds**4)  # ∫ jerk² dt = ∫ v (b''/2)² ds
+    return p_b, p_m, ds
+
+
 class _SpeedQp:
+    """OSQP workspace for one point count: set up once, then updated in place.
+
+    Variables x = (b, m), m the natural-spline second derivative of b on the plan's own
+    (unevenly spaced) arc lengths. Only values change between plans: q, l, u always, P's
+    diagonal and the spline rows of A when the intervals change (OSQP then refactorises).
+    """
+
     def __init__(self, N: int, settings: dict) -> None:
         self.N = N
-        sysm = derivative_systems(N, 1.0)
+        unit = np.ones(N - 1)
+        t, r = second_derivative_bands(unit)
         eye = sp.identity(N, format="csc")
         diff = sp.diags([-np.ones(N - 1), np.ones(N - 1)], [0, 1], shape=(N - 1, N), format="csc")
+        spline = _spline_rows(t, r)
         self.A = sp.vstack(
             [
                 sp.hstack([eye, sp.csc_matrix((N, N))]),  # b bounds (b_0 pinned)
                 sp.hstack([diff, sp.csc_matrix((N - 1, N))]),  # 2Δℓ a_i bounds
-                sp.hstack([-sysm.R, sysm.T]),  # T m = R b (spline b'')
+                spline,  # T m = R b (spline b'')
             ],
             format="csc",
         )
+        self.A.sort_indices()
+        # Where the spline rows' entries sit in A.data, and which band value each one takes:
+        # entry (i, c) of T or R is band c - i + 1 (lower, main, upper), at index c of the
+        # lower and main band and index i of the upper one (scipy.sparse.diags' layout).
+        self._spline_at = np.flatnonzero(self.A.indices >= 2 * N - 1)
+        row = self.A.indices[self._spline_at] - (2 * N - 1)
+        col = np.repeat(np.arange(2 * N), np.diff(self.A.indptr))[self._spline_at]
+        is_t, c = col >= N, col % N
+        band = c - row + 1
+        self._band_of = np.where(is_t, 3 * N, 0) + band * N + np.where(band == 2, row, c)
+        probe = second_derivative_bands(np.linspace(0.5, 1.5, N - 1))  # all bands distinct
+        if not np.array_equal(_flat_bands(*probe)[self._band_of], _spline_rows(*probe).data):
+            raise AssertionError("speed QP: the spline rows' layout in A is not as expected")
+        self.Ax = self.A.data.copy()
         self.m = self.A.shape[0]
         self.l = np.zeros(self.m)
         self.u = np.zeros(self.m)
         self.settings = settings
         self.solver: osqp.OSQP | None = None
-        self.key: tuple[float, float, float, float] | None = None
+        self.intervals: np.ndarray | None = None  # Δℓ / Δs̄ of the current A
+        self.diag: np.ndarray | None = None
+        self.p_b = np.zeros(N)
         self.prev_x: np.ndarray | None = None
         self.prev_y: np.ndarray | None = None
         self.prev_l: np.ndarray | None = None
 
-    def ensure(self, key: tuple[float, float, float, float]) -> None:
-        """Set up once; afterwards only P's (diagonal) values follow the cost constants."""
-        if self.solver is not None and key == self.key:
-            return
-        N = self.N
-        ds, w_track, w_jerk, v_ref = key
-        p_b = 2.0 * w_track * ds / (4.0 * v_ref * v_ref)  # ∫ (v - v_tgt)² ds, linearised
-        p_m = 2.0 * w_jerk * ds * v_ref / (4.0 * ds**4)  # ∫ jerk² dt = ∫ v (b''/2)² ds
-        diag = np.concatenate((np.full(N, p_b), np.full(N, p_m)))
+    def update_problem(
+        self, h: np.ndarray, w_track: float, w_jerk: float, v_ref: float
+    ) -> dict[str, np.ndarray]:
+        """P and A for the intervals ``h``: set up the first time, later the changed values.
+
+        Returns the keyword arguments for ``solver.update`` (empty when nothing changed).
+        """
+        p_b, p_m, ds = _cost_weights(h, w_track, w_jerk, v_ref)
+        diag = np.concatenate((p_b, p_m))
+        ratio = h / ds
         self.p_b = p_b
-        self.key = key
+        changes: dict[str, np.ndarray] = {}
+        if self.intervals is None or not np.array_equal(ratio, self.intervals):
+            self.Ax[self._spline_at] = _flat_bands(*second_derivative_bands(ratio))[self._band_of]
+            changes["Ax"] = self.Ax
+            self.intervals = ratio
+        if self.diag is None or not np.array_equal(diag, self.diag):
+            changes["Px"] = diag
+            self.diag = diag
         if self.solver is None:
             self.solver = osqp.OSQP()
             P = sp.diags(diag, format="csc")
-            self.solver.setup(P, np.zeros(2 * N), self.A, self.l, self.u, **self.settings)
-        else:
-            self.solver.update(Px=diag)
+            A = sp.csc_matrix((self.Ax, self.A.indices, self.A.indptr), shape=self.A.shape)
+            self.solver.setup(P, np.zeros(2 * self.N), A, self.l, self.u, **self.settings)
+            return {}
+        return changes
+
+
+def _flat_bands(t: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """The spline rows' band values [-R, T] flattened (the order ``_SpeedQp`` tags them in)."""
+    return np.concatenate(((-r).ravel(), t.ravel()))
+
+
+def _spline_rows(t: np.ndarray, r: np.ndarray) -> sp.csc_matrix:
+    """[-R  T] from bands (``second_derivative_bands``' layout), structural zeros dropped."""
+    out = sp.hstack([-tridiagonal(r), tridiagonal(t)], format="csc")
+    out.sort_indices()
+    return out
 
 
 class SpeedPlanner:
@@ -314,14 +383,6 @@ class SpeedPlanner:
         qp = self._qps.get(N)
         if qp is None:
             qp = self._qps[N] = _SpeedQp(N, self._settings)
-        ds = float(ell[-1] - ell[0]) / (N - 1)
-        key = (
-            round(ds, 3),
-            cfg.weights.speed_tracking,
-            cfg.weights.jerk,
-            cfg.reference_speed_mps,
-        )
-        qp.ensure(key)
         h = np.asarray(lim.h)
         up, dn = self._accel_bounds(env, lim)
         # the envelope satisfies these bounds by construction (checked: guards the QP)
@@ -335,6 +396,9 @@ class SpeedPlanner:
         qp.l[N : 2 * N - 1] = -2.0 * h * dn
         qp.u[N : 2 * N - 1] = 2.0 * h * up
         qp.l[2 * N - 1 :] = qp.u[2 * N - 1 :] = 0.0
+        changes = qp.update_problem(
+            h, cfg.weights.speed_tracking, cfg.weights.jerk, cfg.reference_speed_mps
+        )
         q = np.concatenate((-qp.p_b * env, np.zeros(N)))
         if a_start is not None and math.isfinite(a_start):
             # stitching: the first interval continues the previous plan's acceleration
@@ -343,7 +407,7 @@ class SpeedPlanner:
             hi1 = min(env[1], b0 + 2.0 * h[0] * up[0])
             if lo1 <= hi1:
                 qp.l[1] = qp.u[1] = min(max(b0 + 2.0 * h[0] * a_start, lo1), hi1)
-        qp.solver.update(q=q, l=qp.l, u=qp.u)
+        qp.solver.update(q=q, l=qp.l, u=qp.u, **changes)
         if qp.prev_x is not None:
             qp.solver.warm_start(x=qp.prev_x, y=qp.prev_y)
         res = qp.solver.solve(raise_error=False)
@@ -356,19 +420,29 @@ class SpeedPlanner:
         qp.prev_x, qp.prev_y = x.copy(), np.asarray(res.y).copy()
         b = np.clip(x[:N], qp.l[:N], env)
         b[0] = b0
-        # solver tolerance can leave |Δb| a hair over its bound: enforce exactly (only lowers b)
         b = self._repair(b, h, up, dn)
         out = self._result(b, ell, env_v, cap_v, True, False, False, str(res.info.status), "qp")
         return _with_solver(out, int(res.info.iter), float(res.info.run_time))
 
     @staticmethod
     def _repair(b: np.ndarray, h: np.ndarray, up: np.ndarray, dn: np.ndarray) -> np.ndarray:
+        """Enforce the acceleration bounds exactly on a solver answer; b_0 never moves.
+
+        The solver's tolerance can leave |Δb| a hair over a bound. Braking steps are fixed by
+        lowering the earlier point, from the end back to point 1; the host's own point 0 is
+        fixed by raising point 1 instead (and so on forward). The bounds hold for the
+        envelope, so raised points stay at or below it. Too-fast steps are then fixed by
+        lowering the later point.
+        """
         bl = b.tolist()
         hu = (2.0 * h * up).tolist()
         hd = (2.0 * h * dn).tolist()
-        for i in range(len(bl) - 2, -1, -1):  # braking steps
+        for i in range(len(bl) - 2, 0, -1):  # braking steps after the first
             if bl[i] > bl[i + 1] + hd[i]:
                 bl[i] = bl[i + 1] + hd[i]
+        for i in range(len(bl) - 1):  # braking steps from the pinned start
+            if bl[i + 1] < bl[i] - hd[i]:
+                bl[i + 1] = bl[i] - hd[i]
         for i in range(len(bl) - 1):  # accelerating steps
             if bl[i + 1] > bl[i] + hu[i]:
                 bl[i + 1] = bl[i] + hu[i]
@@ -385,24 +459,21 @@ class SpeedPlanner:
 
         cfg = self.config
         N = ell.size
-        ds = float(ell[-1] - ell[0]) / (N - 1)
-        v_ref = cfg.reference_speed_mps
-        p_b = 2.0 * cfg.weights.speed_tracking * ds / (4.0 * v_ref * v_ref)
-        p_m = 2.0 * cfg.weights.jerk * ds * v_ref / (4.0 * ds**4)
-        env2 = env_v**2
-        P = sp.diags(np.concatenate((np.full(N, p_b), np.full(N, p_m))), format="csc")
-        q = np.concatenate((-p_b * env2, np.zeros(N)))
         h = np.asarray(lim.h)
+        p_b, p_m, ds = _cost_weights(
+            h, cfg.weights.speed_tracking, cfg.weights.jerk, cfg.reference_speed_mps
+        )
+        env2 = env_v**2
+        P = sp.diags(np.concatenate((p_b, p_m)), format="csc")
+        q = np.concatenate((-p_b * env2, np.zeros(N)))
         k = np.asarray(lim.k)
         r = np.asarray(lim.r)
-        sysm = derivative_systems(N, 1.0)
+        T, R = second_derivative_system(h / ds)
         zN = sp.csc_matrix((N, N))
         diff = sp.diags([-np.ones(N - 1), np.ones(N - 1)], [0, 1], shape=(N - 1, N))
         acc = sp.diags(1.0 / (2.0 * h)) @ diff  # a_i as rows
         z1 = sp.csc_matrix((N - 1, N))
-        eq = sp.vstack(
-            [sp.hstack([-sysm.R, sysm.T]), sp.hstack([sp.eye(1, N), sp.csc_matrix((1, N))])]
-        )
+        eq = sp.vstack([sp.hstack([-R, T]), sp.hstack([sp.eye(1, N), sp.csc_matrix((1, N))])])
         ineq = sp.vstack(
             [
                 sp.hstack([sp.eye(N), zN]),

@@ -12,6 +12,10 @@ M D = 3 N y and T m = R y that define them, so that D and m can be kept as auxil
 variables with constant sparse equality constraints (what the planners do). Both forms are
 exact; the dense ones are cached per (n, spacing) and returned read-only.
 
+On knots that are not evenly spaced (a planned path's arc lengths), the same second-derivative
+relation holds row by row with the local intervals: :func:`second_derivative_system` gives it,
+scaled so that it equals :func:`derivative_systems`' T and R when the intervals are equal.
+
 Note on eq. A12: the paper evaluates Y_i''(0) for the n intervals; here H has one row per knot
 (n + 1 rows), whose first and last rows are zero by the natural boundary condition. Row i < n
 equals the paper's row i.
@@ -25,7 +29,15 @@ from functools import lru_cache
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["SplineMatrices", "SplineSystems", "derivative_systems", "natural_spline_matrices"]
+__all__ = [
+    "SplineMatrices",
+    "SplineSystems",
+    "derivative_systems",
+    "natural_spline_matrices",
+    "second_derivative_bands",
+    "second_derivative_system",
+    "tridiagonal",
+]
 
 
 @dataclass(frozen=True)
@@ -107,3 +119,54 @@ def natural_spline_matrices(n_points: int, spacing_m: float = 1.0) -> SplineMatr
     """Dense G and H (eq. A13) for ``n_points`` uniform knots ``spacing_m`` apart (cached)."""
     _check(n_points, spacing_m)
     return _dense(int(n_points), float(spacing_m))
+
+
+def second_derivative_bands(intervals_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bands of T m = R y for the natural spline on knots ``intervals_m`` apart (n + 1 knots).
+
+    Interior row i of the textbook relation, h_{i-1} m_{i-1} + 2 (h_{i-1} + h_i) m_i +
+    h_i m_{i+1} = 6 ((y_{i+1} - y_i) / h_i - (y_i - y_{i-1}) / h_{i-1}), divided by the mean
+    interval (h_{i-1} + h_i) / 2 so that equal intervals Δs give eq. A12's rows [1 4 1] and
+    6 / Δs² [1 -2 1]; the end rows are m_0 = m_n = 0 (eq. A9). Returns ``(t, r)``, each of
+    shape (3, n + 1): lower, main and upper band in ``scipy.sparse.diags`` order (the lower
+    band's element j is entry (j + 1, j), the upper band's is (j, j + 1); the last element of
+    each off-diagonal band is padding, always 0).
+    """
+    h = np.asarray(intervals_m, dtype=float)
+    if h.ndim != 1 or h.size < 2:
+        raise ValueError(f"a natural spline needs at least 3 knots, got {h.size + 1}")
+    if not (np.all(np.isfinite(h)) and np.all(h > 0)):
+        raise ValueError("knot intervals must be finite and > 0")
+    k = h.size + 1
+    lo_h, up_h = h[:-1], h[1:]  # h_{i-1}, h_i for the interior rows i = 1 .. n - 1
+    mean = 0.5 * (lo_h + up_h)
+    t = np.zeros((3, k))
+    r = np.zeros((3, k))
+    t[1, [0, -1]] = 1.0
+    t[1, 1:-1] = 4.0
+    t[0, : k - 2] = lo_h / mean  # entry (i, i - 1) sits at lower-band index i - 1
+    t[2, 1 : k - 1] = up_h / mean  # entry (i, i + 1) sits at upper-band index i
+    r[0, : k - 2] = 6.0 / (mean * lo_h)
+    r[1, 1:-1] = -6.0 / mean * (1.0 / lo_h + 1.0 / up_h)
+    r[2, 1 : k - 1] = 6.0 / (mean * up_h)
+    return t, r
+
+
+def second_derivative_system(intervals_m: np.ndarray) -> tuple[sp.csc_matrix, sp.csc_matrix]:
+    """Sparse (T, R) of :func:`second_derivative_bands`; m = T⁻¹ R y is y'' at the knots.
+
+    The sparsity pattern depends only on the knot count (interior rows tridiagonal, T's end
+    rows the identity, R's end rows empty), so a solver set up with one set of intervals can
+    take another's values in place.
+    """
+    t, r = second_derivative_bands(intervals_m)
+    return tridiagonal(t), tridiagonal(r)
+
+
+def tridiagonal(bands: np.ndarray) -> sp.csc_matrix:
+    """CSC matrix (sorted, structural zeros dropped) from (3, n) bands in diags' layout."""
+    n = bands.shape[1]
+    m = sp.diags([bands[0, :-1], bands[1], bands[2, :-1]], [-1, 0, 1], shape=(n, n), format="csc")
+    m.eliminate_zeros()
+    m.sort_indices()
+    return m

@@ -9,15 +9,19 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.interpolate import CubicSpline
 
-from ecu.spline import derivative_systems, natural_spline_matrices
+from ecu.spline import (
+    derivative_systems,
+    natural_spline_matrices,
+    second_derivative_bands,
+    second_derivative_system,
+)
+
+# knot count and spacing (the uneven-knot test scales its random intervals by it)
+KNOTS = {"data": st.data(), "n": st.integers(3, 60), "spacing": st.floats(0.05, 20.0)}
 
 
 @settings(max_examples=60, deadline=None)
-@given(
-    data=st.data(),
-    n=st.integers(3, 60),
-    spacing=st.floats(0.05, 20.0),
-)
+@given(**KNOTS)
 def test_matches_scipy_natural_spline(data, n, spacing):
     y = data.draw(arrays(float, n, elements=st.floats(-100, 100)))
     s = np.arange(n) * spacing
@@ -75,3 +79,35 @@ def test_cached_and_read_only():
 def test_bad_arguments(n, h):
     with pytest.raises(ValueError):
         natural_spline_matrices(n, h)
+
+
+@settings(max_examples=60, deadline=None)
+@given(**KNOTS)
+def test_uneven_knots_match_scipy_natural_spline(data, n, spacing):
+    """T m = R y on uneven knots gives scipy's natural-spline second derivatives."""
+    h = spacing * data.draw(arrays(float, n - 1, elements=st.floats(0.2, 5.0)))
+    y = data.draw(arrays(float, n, elements=st.floats(-100, 100)))
+    s = np.concatenate(([0.0], np.cumsum(h)))
+    T, R = second_derivative_system(h)
+    m = np.linalg.solve(T.toarray(), R @ y)
+    ref = CubicSpline(s, y, bc_type="natural")(s, 2)
+    tol = 1e-8 * (1.0 + np.max(np.abs(y))) / np.min(h) ** 2
+    np.testing.assert_allclose(m, ref, atol=tol)
+
+
+def test_uneven_system_reduces_to_the_uniform_one_with_a_fixed_pattern():
+    n, h = 17, 0.75
+    T, R = second_derivative_system(np.full(n - 1, h))
+    sysm = derivative_systems(n, h)
+    assert abs(T - sysm.T).max() == 0.0 and abs(R - sysm.R).max() == 0.0
+    T2, R2 = second_derivative_system(np.random.default_rng(0).uniform(0.1, 3.0, n - 1))
+    for a, b in ((T, T2), (R, R2)):  # same sparsity pattern: values can be swapped in place
+        assert np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
+    t, r = second_derivative_bands(np.full(n - 1, h))
+    assert t.shape == r.shape == (3, n) and t[0, -1] == t[2, -1] == 0.0
+
+
+@pytest.mark.parametrize("h", [[1.0], [1.0, 0.0], [1.0, -1.0], [1.0, float("inf")]])
+def test_uneven_bad_intervals(h):
+    with pytest.raises(ValueError):
+        second_derivative_bands(np.asarray(h))
