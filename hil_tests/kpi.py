@@ -187,7 +187,7 @@ def compute_kpis(
     geometry: Geometry,
     platform_stalls: Sequence[tuple[float, float, float]] | None = None,
 ) -> dict[str, object]:
-    """The report's KPIs (see hil_tests/README or issue text for the list).
+    """The report's KPIs (docs/kpis.md defines each, and what the lateral error measures).
 
     ``platform_stalls``: the stalls the bench's platform witnesses saw
     (:mod:`hil_tests.platform_monitor`), on the log's clock; each deadline miss is held against
