@@ -620,7 +620,10 @@ def convert_main(args: list[str]) -> int:
 def kpi_main(args: list[str]) -> int:
     """``canlog kpi LOG --scenario S``: the HIL report (KPIs and checks) of any log of a run."""
     p = argparse.ArgumentParser(
-        prog="canlog kpi", description="KPIs and checks of a logged run of a HIL scenario."
+        prog="canlog kpi",
+        description="KPIs and checks of a logged run of a HIL scenario. Exit code 0 passed, "
+        "1 failed, 2 bad input, 3 failed on a disturbed bench (a witnessed stall of the machine "
+        "as long as the ECU's shortest input timeout: the run does not judge the ECU).",
     )
     p.add_argument("log", type=Path)
     p.add_argument("--scenario", required=True, help="bundled scenario name or a YAML file")
@@ -632,7 +635,7 @@ def kpi_main(args: list[str]) -> int:
     )  # fmt: skip
     ns = parse_cli(p, args)
     from ecu.config import ConfigError
-    from hil_tests.runner import judge_log
+    from hil_tests.runner import disturbed_bench_message, judge_log, verdict_exit_code
 
     try:
         report = judge_log(ns.log, ns.scenario, platform_stalls=ns.platform_stalls)
@@ -645,7 +648,10 @@ def kpi_main(args: list[str]) -> int:
         for c in report["checks"]:
             print(f"[{'ok  ' if c['passed'] else 'FAIL'}] {c['name']}: {c['value']} ({c['limit']})")
         print(f"{'PASSED' if report['passed'] else 'FAILED'}: {report['scenario']}, {ns.log}")
-    return 0 if report["passed"] else 1
+        note = disturbed_bench_message(report)
+        if note:
+            print(note)
+    return verdict_exit_code(report)
 
 
 _MAINS: dict[str, Callable[[list[str]], int]] = {

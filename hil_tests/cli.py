@@ -4,7 +4,10 @@
     hil list
     hil demo [--out DIR]    the bus demo (vehicle and ECU nodes exchanging DBC frames)
 
-``hil run`` exits 0 only if every check of the scenario passed.
+``hil run`` exits 0 only if every check of the scenario passed: 1 if one failed, 2 on a bad
+scenario or option, 3 if one failed on a disturbed bench (a realtime run during which the
+machine did not run a CPU for as long as the ECU's shortest input timeout, as its platform
+witnesses saw: the run does not judge the ECU; run it again).
 """
 
 from __future__ import annotations
@@ -57,7 +60,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.bus.startswith("udp_multicast"):
         reexec_in_namespace_if_needed()
     from ecu.config import ConfigError
-    from hil_tests.runner import run_mode, run_scenario, scenario_path
+    from hil_tests.runner import (
+        disturbed_bench_message,
+        run_mode,
+        run_scenario,
+        scenario_path,
+        verdict_exit_code,
+    )
     from plant_sim.scenario import load_scenario
 
     try:
@@ -79,12 +88,16 @@ def main(argv: list[str] | None = None) -> int:
     for c in res.checks:
         mark = "ok  " if c.passed else "FAIL"
         print(f"  [{mark}] {c.name}: {c.value} (limit {c.limit})")
+    code = verdict_exit_code(res.report)
     print(f"hil: {'PASSED' if res.passed else 'FAILED'}")
+    note = disturbed_bench_message(res.report)
+    if note:
+        print(f"hil: {note}")
     print(f"  log:     {out / 'candump.log'}")
     print(f"  report:  {out / 'report.json'}, {out / 'report.md'}")
     for f in res.report.get("figures", []):
         print(f"  figure:  {f}")
-    return 0 if res.passed else 1
+    return code
 
 
 if __name__ == "__main__":

@@ -523,3 +523,27 @@ def deadline_miss_kpis(
         "deadline_misses_platform": platform,
         "deadline_miss_attribution": windows,
     }
+
+
+def bench_disturbances(
+    run: RunLog,
+    stalls: Sequence[tuple[float, float, float]] | None,
+    input_timeout_s: float,
+) -> list[dict[str, float]]:
+    """The witnessed stalls of the machine during the run that were at least as long as the
+    ECU's shortest input timeout ``input_timeout_s``.
+
+    A CPU not run that long can starve the plant (the ECU then sees its inputs time out and
+    disables, as it must) or the ECU itself. A run that fails with such a stall does not judge
+    the ECU: the bench, which stands in for the vehicle, stopped. Each is given as ``t_s``
+    (from the first truth frame) and ``stall_ms``. An empty list when no witness ran.
+    """
+    mot = run.get("SIM_TruthMotion")
+    if stalls is None or not len(mot):
+        return []
+    t0, t1 = float(mot.t[0]), float(mot.t[-1])
+    return [
+        {"t_s": round(start - t0, 3), "stall_ms": round(stall * 1e3, 1)}
+        for start, end, stall in stalls
+        if stall >= input_timeout_s and end >= t0 and start <= t1
+    ]

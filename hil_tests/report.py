@@ -35,6 +35,23 @@ def write_markdown(report: dict, path: Path) -> None:
         f"**{'PASSED' if report['passed'] else 'FAILED'}**, simulated {report['duration_s']:.2f} s "
         f"in {report['wall_time_s']:.1f} s of wall time; log `{report['log']}`.",
         "",
+    ]
+    disturbed = report.get("bench_disturbances") or []
+    if disturbed:
+        stalls = ", ".join(f"{d['stall_ms']:.0f} ms at {d['t_s']:.1f} s" for d in disturbed)
+        timeout_ms = 1e3 * report["input_timeout_min_s"]
+        verdict = (
+            "It passed all the same."
+            if report["passed"]
+            else "This failure does not judge the ECU: run it again."
+        )
+        lines += [
+            f"**Disturbed bench:** the machine did not run a CPU for as long as the ECU's "
+            f"shortest input timeout ({timeout_ms:.0f} ms): {stalls} (platform witnesses). "
+            f"{verdict}",
+            "",
+        ]
+    lines += [
         "| check | value | limit | result |",
         "|---|---|---|---|",
     ]

@@ -45,7 +45,7 @@ from hil_tests.checks import (
     evaluate_faults,
     parse_sections,
 )
-from hil_tests.kpi import Geometry, compute_kpis, read_run_log
+from hil_tests.kpi import Geometry, bench_disturbances, compute_kpis, read_run_log
 from hil_tests.platform_monitor import STALL_FILES, read_stalls, stalls_of_run
 from plant_sim.faults import ProcessFault
 from plant_sim.scenario import Scenario, load_scenario
@@ -538,6 +538,45 @@ def monitor_limits() -> MonitorLimits:
     )
 
 
+def input_timeout_min_s(sc: Scenario, path: Path) -> float:
+    """The ECU's shortest input timeout in this scenario's configuration (its supervised
+    messages' DBC cycle times and the supervision's timeout factor, as the ECU computes it)."""
+    from dbc.codec import CanDatabase
+    from ecu.ecu_config import DEFAULT_ECU_CONFIG, load_ecu_config
+    from ecu.supervision import MessageMonitor
+
+    config = scenario_sections(path, sc)[0].config
+    cfg = load_ecu_config(DEFAULT_ECU_CONFIG if config is None else path.parent / config)
+    db = CanDatabase()
+    p = cfg.supervision
+    return min(
+        MessageMonitor(name, db.specs[name].cycle_time_s, reaction, p).timeout_s
+        for name, reaction in p.messages.items()
+    )
+
+
+def verdict_exit_code(report: dict) -> int:
+    """``hil run``'s exit code: 0 passed; 1 failed; 3 failed on a disturbed bench (a witnessed
+    stall of the machine as long as an input timeout: run it again, it does not judge the ECU)."""
+    if report.get("passed"):
+        return 0
+    return 1 if report.get("bench_valid", True) else 3
+
+
+def disturbed_bench_message(report: dict) -> str | None:
+    """One line on a failed run's disturbed bench (None unless the exit code is 3)."""
+    if verdict_exit_code(report) != 3:
+        return None
+    worst = max(report["bench_disturbances"], key=lambda d: d["stall_ms"])
+    return (
+        f"the bench was disturbed: the machine did not run a CPU for {worst['stall_ms']:.0f} ms "
+        f"at t = {worst['t_s']:.1f} s, longer than the ECU's "
+        f"{report['input_timeout_min_s'] * 1e3:.0f} ms input timeout "
+        f"({len(report['bench_disturbances'])} such stall(s)); this run does not judge the "
+        "ECU: run it again (exit code 3)"
+    )
+
+
 def geometry_of(sc: Scenario) -> Geometry:
     veh = load_vehicle(sc.vehicle_path)
     return Geometry(
@@ -565,7 +604,8 @@ def judge_log(
     sc = load_scenario(path)
     _, checks = scenario_sections(path, sc)
     run = read_run_log(log)
-    kpis = compute_kpis(run, geometry_of(sc), stalls_of_run(log, platform_stalls))
+    stalls = stalls_of_run(log, platform_stalls)
+    kpis = compute_kpis(run, geometry_of(sc), stalls)
     if realtime is None:
         realtime = bool(len(run.get("ADAS_Status")) and kpis["cycle_compute_ms"]["p50"] > 0)
     results = evaluate(kpis, checks, realtime=realtime)
@@ -579,9 +619,22 @@ def judge_log(
         "scenario": sc.name,
         "log": str(log),
         "passed": all(r.passed for r in results),
+        **bench_fields(run, stalls, sc, path),
         "checks": [r.as_dict() for r in results],
         "reactions": reactions,
         **kpis,
+    }
+
+
+def bench_fields(run, stalls, sc: Scenario, path: Path) -> dict[str, object]:
+    """The report's bench verdict: ``bench_valid``, ``bench_disturbances`` (the witnessed
+    stalls as long as the ECU's shortest input timeout) and that timeout."""
+    timeout_s = input_timeout_min_s(sc, path)
+    disturbed = bench_disturbances(run, stalls, timeout_s)
+    return {
+        "bench_valid": not disturbed,
+        "bench_disturbances": disturbed,
+        "input_timeout_min_s": timeout_s,
     }
 
 
@@ -647,6 +700,7 @@ def build_report(sc, path, log, mode, wall_s, codes, checks) -> dict:
         "description": sc.description,
         "mode": mode,
         "passed": passed,
+        **bench_fields(run, stalls, sc, path),
         "checks": [r.as_dict() for r in results],
         "reactions": reactions,
         **kpis,

@@ -9,50 +9,24 @@ its input; only the kill the scenario itself sends shows as SIGKILL).
 
 Frame faults sit in the plant's transmit path and run in lockstep (reproducible); floods and
 process faults (stall, kill, CPU load) act on wall-clock time and run in realtime. The whole
-``hil run`` process group is killed if a run hangs, so no child outlives a failed test.
+``hil run`` process group is killed if a run hangs, so no child outlives a failed test; a
+realtime run that fails on a disturbed bench is run again (:mod:`hil_tests.harness`).
 """
 
 from __future__ import annotations
 
-import json
-import os
-import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from hil_tests.harness import hil_run
 from hil_tests.runner import SCENARIO_DIR, list_scenarios
 from plant_sim.scenario import load_scenario
 
-BIN = Path(sys.executable).parent
 REPO = Path(__file__).resolve().parents[1]
 FAULT_SCENARIOS = [n for n in list_scenarios() if n.startswith("fault_")]
 QUICK = {"fault_duplicate_wheel_speeds", "fault_spoof_steer_command"}
 """Run in the default suite (lockstep, ~10 s each); the others are marked slow."""
-
-
-def hil_run(name: str, out: Path, timeout_s: float = 600.0) -> tuple[int, dict, str]:
-    """``hil run`` in its own process group; the group is killed if it hangs."""
-    proc = subprocess.Popen(
-        [str(BIN / "hil"), "run", name, "--out", str(out), "--quiet", "--no-figures"],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO,
-        start_new_session=True,
-    )  # fmt: skip
-    try:
-        text, _ = proc.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        text, _ = proc.communicate()
-        text += f"\n(test: killed the run after {timeout_s:.0f} s)"
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    report_file = out / "report.json"
-    report = json.loads(report_file.read_text()) if report_file.exists() else {}
-    return proc.returncode, report, text
 
 
 def _failed(report: dict) -> list[str]:

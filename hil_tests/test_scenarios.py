@@ -13,19 +13,11 @@ import numpy as np
 import pytest
 
 from dbc.canlog import iter_log
+from hil_tests.harness import hil_run
 from hil_tests.runner import list_scenarios
 
 BIN = Path(sys.executable).parent
 REPO = Path(__file__).resolve().parents[1]
-
-
-def hil_run(name: str, out: Path, *extra: str, timeout: float = 900) -> tuple[int, dict, str]:
-    proc = subprocess.run(
-        [str(BIN / "hil"), "run", name, "--out", str(out), "--quiet", *extra],
-        capture_output=True, text=True, timeout=timeout, cwd=REPO,
-    )  # fmt: skip
-    report = json.loads((out / "report.json").read_text()) if (out / "report.json").exists() else {}
-    return proc.returncode, report, proc.stdout + proc.stderr
 
 
 def _failed(report: dict) -> list[str]:

@@ -236,3 +236,35 @@ def test_a_damaged_witness_file_is_reported_and_blames_the_ecu(tmp_path):
     assert "platform-stalls.cpu0.jsonl:2" in report["platform_stalls_error"]
     assert report["deadline_miss_attribution"] is None
     assert report["deadline_misses_ecu"] == report["deadline_misses"]
+
+
+def test_a_stall_as_long_as_an_input_timeout_marks_the_bench_disturbed(tmp_path):
+    """Only witnessed stalls within the run and at least the ECU's shortest input timeout
+    (50 ms: EPS_Status every 10 ms, stale after 5) count; a passed run stays passed (exit 0),
+    a failed one exits 3 (run it again) instead of 1."""
+    import shutil
+
+    from hil_tests.replay import REFERENCE_DIR
+    from hil_tests.runner import judge_log, verdict_exit_code
+
+    log = tmp_path / "candump.log.gz"  # a real T4 log, lockstep: its clock is simulated time
+    shutil.copy(REFERENCE_DIR / "t4_overtake_straight.log.gz", log)
+    witness = tmp_path / "platform-stalls.cpu1.jsonl"
+    records = [
+        {"wall_s": 5.0, "stall_ms": 80.0, "late_ms": 84.0},  # counts
+        {"wall_s": 7.0, "stall_ms": 49.0, "late_ms": 53.0},  # shorter than the timeout
+        {"wall_s": 500.0, "stall_ms": 300.0, "late_ms": 300.0},  # after the run
+    ]
+    witness.write_text("".join(json.dumps(r) + "\n" for r in records))
+    report = judge_log(log, "t4_overtake_straight")
+    assert report["input_timeout_min_s"] == pytest.approx(0.05)
+    assert not report["bench_valid"]
+    ((d,),) = [report["bench_disturbances"]]
+    assert d["stall_ms"] == 80.0 and d["t_s"] == pytest.approx(5.0, abs=0.05)
+    # the replay reference is the first 15 s of T4: its checks fail (it ends before the return)
+    assert not report["passed"] and verdict_exit_code(report) == 3
+    assert verdict_exit_code({**report, "passed": True}) == 0
+    assert verdict_exit_code({**report, "bench_valid": True}) == 1
+    witness.unlink()  # no witness: nothing to hold against the run
+    clean = judge_log(log, "t4_overtake_straight")
+    assert clean["bench_valid"] and clean["bench_disturbances"] == []
