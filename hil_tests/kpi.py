@@ -231,7 +231,8 @@ def compute_kpis(
     out["e2e_errors_by_message"] = run.e2e_by_message
     out["log_line_errors"] = len(run.line_errors)
     out["deadline_misses"] = int(np.max(plan["DeadlineMissCount"])) if len(plan) else 0
-    out.update(deadline_miss_kpis(plan, platform_stalls, int(out["deadline_misses"])))
+    origin = float(t[0]) if t.size else None  # the figures' time origin
+    out.update(deadline_miss_kpis(plan, platform_stalls, int(out["deadline_misses"]), origin))
     active = plan["ControllerState"] > 0 if len(plan) else np.zeros(0, bool)
     timed = len(plan) and np.any(plan["CycleComputeTime"] > 0)  # 0 throughout in lockstep
     nan = {"p50": math.nan, "p99": math.nan, "max": math.nan}
@@ -465,6 +466,7 @@ def attribute_deadline_misses(
     *,
     period_s: float = STATUS_PERIOD_S,
     min_overlap_s: float = MIN_STALL_OVERLAP_S,
+    origin_s: float | None = None,
 ) -> list[dict[str, object]]:
     """Each rise of the ECU's DeadlineMissCount, held against the platform's stalls.
 
@@ -475,12 +477,15 @@ def attribute_deadline_misses(
     proportion to its interval's overlap. The miss is the platform's when the credit is at
     least ``min_overlap_s`` and at least half of the frames' lateness (the longer gap's excess
     over one period): a CPU of the machine was not run, for about as long. The ECU's own
-    otherwise. A restarted ECU counts from zero again; its first value is its rise.
+    otherwise. A restarted ECU counts from zero again; its first value is its rise. Each
+    miss's ``t_s`` is from ``origin_s`` (the run's first truth frame, as in the report's
+    figures and ``bench_disturbances``; default: the first status frame).
     """
     if not len(status):
         return []
     count = status["DeadlineMissCount"]
     t = status.t
+    t_origin = float(t[0]) if origin_s is None else float(origin_s)
     iv = np.asarray(stalls, dtype=float).reshape(-1, 3)
     starts, ends, amount = iv[:, 0], iv[:, 1], iv[:, 2]
     span = np.maximum(ends - starts, 1e-9)
@@ -496,7 +501,7 @@ def attribute_deadline_misses(
         credit = float(np.sum(amount * inside / span))
         need = max(min_overlap_s, 0.5 * (gap - period_s))
         out.append({
-            "t_s": float(t[i] - t[0]),
+            "t_s": float(t[i] - t_origin),
             "misses": int(rise),
             "window_ms": round(float(w1 - w0) * 1e3, 2),
             "stall_overlap_ms": round(credit * 1e3, 2),
@@ -506,7 +511,10 @@ def attribute_deadline_misses(
 
 
 def deadline_miss_kpis(
-    status: Series, stalls: Sequence[tuple[float, float, float]] | None, deadline_misses: int
+    status: Series,
+    stalls: Sequence[tuple[float, float, float]] | None,
+    deadline_misses: int,
+    origin_s: float | None = None,
 ) -> dict[str, object]:
     """``deadline_misses_ecu`` (the ECU's own: the check), ``deadline_misses_platform`` and the
     attribution of every miss; with no witness every miss is the ECU's."""
@@ -516,7 +524,7 @@ def deadline_miss_kpis(
             "deadline_misses_platform": 0,
             "deadline_miss_attribution": None,
         }
-    windows = attribute_deadline_misses(status, stalls)
+    windows = attribute_deadline_misses(status, stalls, origin_s=origin_s)
     platform = int(sum(w["misses"] for w in windows if w["platform"]))  # type: ignore[misc]
     return {
         "deadline_misses_ecu": max(deadline_misses - platform, 0),

@@ -150,6 +150,10 @@ def test_a_miss_inside_a_machine_stall_is_the_platforms():
     stall = (t[4] + 0.003, t[4] + 0.058, 0.055)
     (w,) = attribute_deadline_misses(status(t, count), [stall])
     assert w["platform"] and w["misses"] == 1 and w["stall_overlap_ms"] == pytest.approx(55.0)
+    assert w["t_s"] == pytest.approx(t[5] - t[0])
+    # timed from the run's first truth frame (the figures' origin) when given
+    (w2,) = attribute_deadline_misses(status(t, count), [stall], origin_s=t[0] - 0.5)
+    assert w2["t_s"] == pytest.approx(w["t_s"] + 0.5)
     k = deadline_miss_kpis(status(t, count), [stall], 1)
     assert k["deadline_misses_ecu"] == 0 and k["deadline_misses_platform"] == 1
 
