@@ -29,7 +29,7 @@ computed from the log::
       required_controller_states: [SAFE_STOP]      # each must appear
       reactions:                                   # time from the onset to the reaction
         - {onset_s: 5.0, controller_states: [SAFE_STOP], fault_code: INPUT_E2E, within_s: 0.1}
-        - {onset_s: 5.0, onset: ecu_silent, plant_command_timeout: true, within_s: 0.14}
+        - {onset_s: 5.0, onset: ecu_silent, plant_command_timeout: true, within_s: 0.15}
       diag_counters: {RxCounterErrors: {min: 5}}    # ADAS_Diag counters (highest value seen)
       steer_within_monitor: true      # command steps <= the monitor's rate limit x one cycle
       max_status_frames_per_cycle: 2  # no burst of catch-up cycles
@@ -118,7 +118,8 @@ class ReactionCheck:
     """A reaction to a fault, timed from its onset to the first frame that shows it.
 
     ``onset``: ``scheduled`` = the fault's simulated time ``onset_s``; ``ecu_silent`` = the ECU's
-    last status frame before it fell silent (stall, kill) after ``onset_s``. The reaction: the
+    last status frame before it fell silent (stall, kill) after ``onset_s``, or for the plant's
+    command timeout its last command frames (what that timeout runs from). The reaction: the
     first ADAS_Status whose controller state is in ``controller_states`` and whose fault code is
     ``fault_code`` (either optional), or the plant's ``SIM_Status.CmdTimeout``.
     """
@@ -335,7 +336,9 @@ def evaluate_faults(
     measured: list[dict[str, Any]] = []
     for r in checks.reactions:
         t0 = kpi.sim_to_log_time(run, r.onset_s)
-        if r.onset == "ecu_silent":
+        if r.onset == "ecu_silent" and r.plant_command_timeout:
+            t0 = kpi.ecu_command_silence_onset(run, t0)  # what the plant's timeout runs from
+        elif r.onset == "ecu_silent":
             t0 = kpi.ecu_silence_onset(run, t0)
         if r.plant_command_timeout:
             t1 = kpi.first_plant_timeout_time(run, t0) if math.isfinite(t0) else math.nan

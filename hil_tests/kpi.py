@@ -333,15 +333,28 @@ def first_plant_timeout_time(run: RunLog, after_t: float) -> float:
     return _first_new(s.t, s["CmdTimeout"] > 0, after_t)
 
 
-def ecu_silence_onset(run: RunLog, after_t: float, gap_s: float = 0.06) -> float:
-    """Time of the ECU's last status frame before its first silence longer than ``gap_s``
+def ecu_silence_onset(
+    run: RunLog, after_t: float, gap_s: float = 0.06, message: str = "ADAS_Status"
+) -> float:
+    """Time of the ECU's last ``message`` frame before its first silence longer than ``gap_s``
     after ``after_t`` (a stalled or killed ECU); NaN if it never fell silent."""
-    s = run.get("ADAS_Status")
+    s = run.get(message)
     t = s.t[s.t >= after_t - 1e-9] if len(s) else np.zeros(0)
     if t.size < 2:
         return math.nan
     gaps = np.flatnonzero(np.diff(t) > gap_s)
     return float(t[gaps[0]]) if gaps.size else math.nan
+
+
+def ecu_command_silence_onset(run: RunLog, after_t: float, gap_s: float = 0.06) -> float:
+    """When the plant's command timeout starts: the earlier of the ECU's last steering and last
+    torque command before they fall silent (the plant needs both fresh). A stall can stop the
+    ECU between its commands and its status frame of one cycle: its last commands then come a
+    cycle after its last status frame."""
+    return min(
+        ecu_silence_onset(run, after_t, gap_s, "ADAS_SteerCmd"),
+        ecu_silence_onset(run, after_t, gap_s, "ADAS_TorqueCmd"),
+    )
 
 
 def steer_command_kpis(run: RunLog) -> dict[str, float]:

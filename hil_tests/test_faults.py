@@ -54,7 +54,7 @@ def test_every_fault_scenario_has_reaction_checks():
         assert (
             sc.checks.get("reactions")
             or sc.checks.get("final_controller_states")
-            or ("deadline_misses" in sc.checks)
+            or any(k.startswith("deadline_misses") for k in sc.checks)
         ), n
         assert f"`{n}`" in table, f"{n} missing from docs/faults.md"
 

@@ -280,6 +280,24 @@ def test_status_burst_and_silence_onset():
     assert np.isnan(kpi.first_status_time(run, 0.0, fault_code=9))
 
 
+def test_the_plant_timeout_runs_from_the_ecus_last_commands():
+    """Stopped between its commands and its status frame of one cycle, the ECU's last commands
+    come a cycle after its last status: the plant's command timeout runs from them (a run
+    of fault_ecu_stall measured 158 ms from the status frame, 138 ms from the commands)."""
+    cycles = np.arange(9) * 0.02
+    late = 0.5 + np.array([0.0, 0.02])  # the ECU running again
+    status_t = np.concatenate((cycles[:8], late))  # no status frame in the 9th cycle
+    steer_t = np.concatenate((cycles + 0.001, late))
+    torque_t = np.concatenate((cycles + 0.002, late))
+    run = _run(
+        ADAS_Status=Series(status_t, {"ControllerState": np.ones(status_t.size)}),
+        ADAS_SteerCmd=Series(steer_t, {"SteerReqEnable": np.ones(steer_t.size)}),
+        ADAS_TorqueCmd=Series(torque_t, {"TorqueReqEnable": np.ones(torque_t.size)}),
+    )
+    assert kpi.ecu_silence_onset(run, 0.0) == pytest.approx(0.14)  # the last status frame
+    assert kpi.ecu_command_silence_onset(run, 0.0) == pytest.approx(0.161)  # the last steering
+
+
 def test_frame_accounting_compares_senders_with_the_log(tmp_path):
     (tmp_path / "logger-stats.json").write_text(
         json.dumps({"frames": 30, "kernel_drops": 0, "undecodable": 0})

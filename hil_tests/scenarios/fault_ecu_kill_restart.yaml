@@ -17,9 +17,13 @@ checks:
   allowed_controller_states: ['OFF', ACTIVE, DEGRADED, SAFE_STOP]
   final_controller_states: [ACTIVE]
   reactions:
-    - {onset_s: 3.9, onset: ecu_silent, plant_command_timeout: true, within_s: 0.14}
+    # the plant's command timeout, from the ECU's last commands: 100 ms, + up to 10 ms until
+    # the plant reads them, + up to 20 ms until its next SIM_Status, + one ECU cycle (20 ms)
+    # for the realtime bench (measured 129-138 ms)
+    - {onset_s: 3.9, onset: ecu_silent, plant_command_timeout: true, within_s: 0.15}
     - {onset_s: 3.9, onset: ecu_silent, controller_states: [ACTIVE], within_s: 10.0}
   ax_min_mps2: {min: -3.0}
   e2e_errors: {max: 10}          # the new ECU's alive counters start again at 0
-  deadline_misses: {max: 4}
+  deadline_misses_ecu: {max: 4}  # the ECU's own: the new process's first cycles (imports
+                                 # warming up), not the machine's stalls
   steer_within_monitor: true     # the restarted ECU engages from the measured angle

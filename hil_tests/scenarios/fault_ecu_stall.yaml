@@ -15,11 +15,14 @@ checks:
   allowed_controller_states: ['OFF', ACTIVE, DEGRADED, SAFE_STOP]
   final_controller_states: [ACTIVE]
   reactions:
-    - {onset_s: 3.9, onset: ecu_silent, plant_command_timeout: true, within_s: 0.14}
+    # the plant's command timeout, from the ECU's last commands: 100 ms, + up to 10 ms until
+    # the plant reads them, + up to 20 ms until its next SIM_Status, + one ECU cycle (20 ms)
+    # for the realtime bench (measured 129-138 ms)
+    - {onset_s: 3.9, onset: ecu_silent, plant_command_timeout: true, within_s: 0.15}
   max_status_frames_per_cycle: 3   # no catch-up burst after SIGCONT (15 slots were missed;
                                    # an overrun cycle and the next may share one window)
-  deadline_misses: {min: 1, max: 4}
   deadline_misses_ecu: {min: 1, max: 4}   # the machine ran on (the platform witness was not
                                           # stalled): the misses are the ECU's, not explained away
+                                          # (the raw count may add the machine's own stalls)
   ax_min_mps2: {min: -3.0}
   steer_within_monitor: true

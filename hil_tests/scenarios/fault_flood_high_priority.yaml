@@ -15,5 +15,5 @@ checks:
   allowed_controller_states: ['OFF', ACTIVE]
   final_controller_states: [ACTIVE]
   diag_counters: {RxUnknownIds: {min: 5000}}
-  deadline_misses: {max: 3}
+  deadline_misses_ecu: {max: 3}  # the ECU's own (a stall of the machine adds raw misses)
   steer_within_monitor: true

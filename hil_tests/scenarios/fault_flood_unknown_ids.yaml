@@ -15,5 +15,6 @@ checks:
   allowed_controller_states: ['OFF', ACTIVE]
   final_controller_states: [ACTIVE]
   diag_counters: {RxUnknownIds: {min: 5000}}
-  deadline_misses: {max: 3}      # noise of a shared machine, never 5 in a row (SAFE_STOP)
+  deadline_misses_ecu: {max: 3}  # the ECU's own (a stall of the machine adds raw misses);
+                                 # never 5 in a row (SAFE_STOP)
   steer_within_monitor: true
