@@ -190,7 +190,6 @@ class _SpeedQp:
         probe = second_derivative_bands(np.linspace(0.5, 1.5, N - 1))  # all bands distinct
         if not np.array_equal(_flat_bands(*probe)[self._band_of], _spline_rows(*probe).data):
             raise AssertionError("speed QP: the spline rows' layout in A is not as expected")
-        self.Ax = self.A.data.copy()
         self.m = self.A.shape[0]
         self.l = np.zeros(self.m)
         self.u = np.zeros(self.m)
@@ -201,7 +200,6 @@ class _SpeedQp:
         self.p_b = np.zeros(N)
         self.prev_x: np.ndarray | None = None
         self.prev_y: np.ndarray | None = None
-        self.prev_l: np.ndarray | None = None
 
     def update_problem(
         self, h: np.ndarray, w_track: float, w_jerk: float, v_ref: float
@@ -216,8 +214,10 @@ class _SpeedQp:
         self.p_b = p_b
         changes: dict[str, np.ndarray] = {}
         if self.intervals is None or not np.array_equal(ratio, self.intervals):
-            self.Ax[self._spline_at] = _flat_bands(*second_derivative_bands(ratio))[self._band_of]
-            changes["Ax"] = self.Ax
+            self.A.data[self._spline_at] = _flat_bands(*second_derivative_bands(ratio))[
+                self._band_of
+            ]
+            changes["Ax"] = self.A.data
             self.intervals = ratio
         if self.diag is None or not np.array_equal(diag, self.diag):
             changes["Px"] = diag
@@ -225,14 +225,14 @@ class _SpeedQp:
         if self.solver is None:
             self.solver = osqp.OSQP()
             P = sp.diags(diag, format="csc")
-            A = sp.csc_matrix((self.Ax, self.A.indices, self.A.indptr), shape=self.A.shape)
-            self.solver.setup(P, np.zeros(2 * self.N), A, self.l, self.u, **self.settings)
+            self.solver.setup(P, np.zeros(2 * self.N), self.A, self.l, self.u, **self.settings)
             return {}
         return changes
 
 
 def _flat_bands(t: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """The spline rows' band values [-R, T] flattened (the order ``_SpeedQp`` tags them in)."""
+    """The spline rows' band values, -R's bands then T's, flattened (``_SpeedQp._band_of``
+    indexes into this)."""
     return np.concatenate(((-r).ravel(), t.ravel()))
 
 

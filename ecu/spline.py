@@ -84,23 +84,10 @@ def derivative_systems(n_points: int, spacing_m: float = 1.0) -> SplineSystems:
     diag = np.zeros(k)
     diag[0], diag[-1] = -1.0, 1.0
     N1 = sp.diags([sub, diag, sup], [-1, 0, 1], format="csc") * (3.0 / h)
-    # second derivatives: natural ends m_0 = m_n = 0; interior
-    # m_{i-1} + 4 m_i + m_{i+1} = 6 (y_{i-1} - 2 y_i + y_{i+1}) / h²  (continuity of Y'' , A7)
-    t_main = np.full(k, 4.0)
-    t_main[[0, -1]] = 1.0
-    t_lo = np.ones(k - 1)
-    t_lo[-1] = 0.0
-    t_up = np.ones(k - 1)
-    t_up[0] = 0.0
-    T = sp.diags([t_lo, t_main, t_up], [-1, 0, 1], format="csc")
-    r_main = np.full(k, -2.0)
-    r_main[[0, -1]] = 0.0
-    r_lo = np.ones(k - 1)
-    r_lo[-1] = 0.0
-    r_up = np.ones(k - 1)
-    r_up[0] = 0.0
-    R = sp.diags([r_lo, r_main, r_up], [-1, 0, 1], format="csc") * (6.0 / h**2)
-    for m in (M, N1, T, R):
+    # second derivatives (eq. A12 with the natural ends m_0 = m_n = 0 of A9): the uneven-knot
+    # relation with equal intervals, the same rows
+    T, R = second_derivative_system(np.full(k - 1, h))
+    for m in (M, N1):
         m.eliminate_zeros()
     return SplineSystems(M=M, N1=N1, T=T, R=R)
 

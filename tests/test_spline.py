@@ -98,6 +98,14 @@ def test_uneven_knots_match_scipy_natural_spline(data, n, spacing):
 def test_uneven_system_reduces_to_the_uniform_one_with_a_fixed_pattern():
     n, h = 17, 0.75
     T, R = second_derivative_system(np.full(n - 1, h))
+    # eq. A12's rows written out: natural ends m_0 = m_n = 0, interior [1 4 1] and 6/h² [1 -2 1]
+    T_a12, R_a12 = np.zeros((n, n)), np.zeros((n, n))
+    T_a12[0, 0] = T_a12[-1, -1] = 1.0
+    for i in range(1, n - 1):
+        T_a12[i, i - 1 : i + 2] = (1.0, 4.0, 1.0)
+        R_a12[i, i - 1 : i + 2] = np.array([1.0, -2.0, 1.0]) * 6.0 / h**2
+    np.testing.assert_allclose(T.toarray(), T_a12, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(R.toarray(), R_a12, rtol=0, atol=1e-12)
     sysm = derivative_systems(n, h)
     assert abs(T - sysm.T).max() == 0.0 and abs(R - sysm.R).max() == 0.0
     T2, R2 = second_derivative_system(np.random.default_rng(0).uniform(0.1, 3.0, n - 1))
