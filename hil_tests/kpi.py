@@ -22,6 +22,7 @@ from dbc.logtools import LogLineError, iter_log, open_log
 from ecu.road import ReferencePath, Road
 from ecu.supervision import ControllerState
 from ecu.tactical import TacticalState
+from hil_tests.platform_monitor import Stall
 
 _SERIES = {
     "SIM_TruthPose": ("TruthX", "TruthY"),
@@ -185,7 +186,7 @@ class Geometry:
 def compute_kpis(
     run: RunLog,
     geometry: Geometry,
-    platform_stalls: Sequence[tuple[float, float, float]] | None = None,
+    platform_stalls: Sequence[Stall] | None = None,
 ) -> dict[str, object]:
     """The report's KPIs (docs/kpis.md defines each, and what the lateral error measures).
 
@@ -475,7 +476,7 @@ the miss's window (the witness's own detection threshold)."""
 
 def attribute_deadline_misses(
     status: Series,
-    stalls: Sequence[tuple[float, float, float]],
+    stalls: Sequence[Stall],
     *,
     period_s: float = STATUS_PERIOD_S,
     min_overlap_s: float = MIN_STALL_OVERLAP_S,
@@ -525,7 +526,7 @@ def attribute_deadline_misses(
 
 def deadline_miss_kpis(
     status: Series,
-    stalls: Sequence[tuple[float, float, float]] | None,
+    stalls: Sequence[Stall] | None,
     deadline_misses: int,
     origin_s: float | None = None,
 ) -> dict[str, object]:
@@ -548,7 +549,7 @@ def deadline_miss_kpis(
 
 def bench_disturbances(
     run: RunLog,
-    stalls: Sequence[tuple[float, float, float]] | None,
+    stalls: Sequence[Stall] | None,
     input_timeout_s: float,
 ) -> list[dict[str, float]]:
     """The witnessed stalls of the machine during the run that were at least as long as the

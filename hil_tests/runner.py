@@ -605,19 +605,38 @@ def judge_log(
     _, checks = scenario_sections(path, sc)
     run = read_run_log(log)
     stalls = stalls_of_run(log, platform_stalls)
+    return {
+        "scenario": sc.name,
+        "log": str(log),
+        **_judgement(run, sc, path, checks, stalls, realtime),
+    }
+
+
+def _judgement(
+    run,
+    sc: Scenario,
+    path: Path,
+    checks: ChecksSection,
+    stalls,
+    realtime: bool | None,
+    process_checks: tuple[CheckResult, ...] = (),
+) -> dict:
+    """The verdict on a run's log (shared by ``hil run`` and ``canlog kpi``): ``passed``, the
+    bench fields, ``checks``, ``reactions`` and the KPIs. ``realtime`` None: what the log says
+    (wall-clock compute times reported); ``process_checks``: the runner's own, on its children.
+    """
     kpis = compute_kpis(run, geometry_of(sc), stalls)
     if realtime is None:
         realtime = bool(len(run.get("ADAS_Status")) and kpis["cycle_compute_ms"]["p50"] > 0)
     results = evaluate(kpis, checks, realtime=realtime)
     fault_results, reactions = _fault_checks(run, checks)
     results += fault_results
+    results += process_checks
     results.append(
         CheckResult("ran_to_the_end", kpis["duration_s"], sc.duration_s,
                     kpis["duration_s"] >= sc.duration_s - 0.1)
     )  # fmt: skip
     return {
-        "scenario": sc.name,
-        "log": str(log),
         "passed": all(r.passed for r in results),
         **bench_fields(run, stalls, sc, path),
         "checks": [r.as_dict() for r in results],
@@ -678,33 +697,21 @@ def build_report(sc, path, log, mode, wall_s, codes, checks) -> dict:
         stalls, stalls_error = stalls_of_run(log), None
     except ValueError as exc:  # a damaged witness file: every miss stays the ECU's
         stalls, stalls_error = None, str(exc)
-    kpis = compute_kpis(run, geometry_of(sc), stalls)
-    if stalls_error is not None:
-        kpis["platform_stalls_error"] = stalls_error
-    results = evaluate(kpis, checks, realtime=(mode == "realtime"))
-    fault_results, reactions = _fault_checks(run, checks)
-    results += fault_results
     want = {
         k: (-signal.SIGKILL if k.startswith("ecu_killed") else 0) for k in codes if k != "logger"
     }
-    results.append(CheckResult("processes_exited_cleanly", codes, want,
-                               "plant" in codes and _exit_codes_ok(codes)))  # fmt: skip
-    results.append(
-        CheckResult("ran_to_the_end", kpis["duration_s"], sc.duration_s,
-                    kpis["duration_s"] >= sc.duration_s - 0.1)
-    )  # fmt: skip
-    passed = all(r.passed for r in results)
+    exited = CheckResult("processes_exited_cleanly", codes, want,
+                         "plant" in codes and _exit_codes_ok(codes))  # fmt: skip
+    verdict = _judgement(run, sc, path, checks, stalls, mode == "realtime", (exited,))
+    if stalls_error is not None:
+        verdict["platform_stalls_error"] = stalls_error
     return {
         "scenario": sc.name,
         "scenario_file": str(path),
         "description": sc.description,
         "mode": mode,
-        "passed": passed,
-        **bench_fields(run, stalls, sc, path),
-        "checks": [r.as_dict() for r in results],
-        "reactions": reactions,
-        **kpis,
+        **verdict,
         "wall_time_s": wall_s,
-        "real_time_factor": kpis["duration_s"] / wall_s if wall_s > 0 else None,
+        "real_time_factor": verdict["duration_s"] / wall_s if wall_s > 0 else None,
         "log": str(log),
     }
