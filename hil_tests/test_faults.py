@@ -61,7 +61,7 @@ def test_every_fault_scenario_has_reaction_checks():
 
 @pytest.mark.parametrize("name", list(_params()))
 def test_fault_reaction(name, tmp_path):
-    rc, report, out = hil_run(name, tmp_path)
+    rc, report, out = hil_run(name, tmp_path, "--no-figures", timeout_s=600.0)
     assert report, out[-3000:]
     assert rc == 0, _failed(report) or out[-3000:]
     checks = {c["name"]: c for c in report["checks"]}
@@ -84,7 +84,7 @@ def test_fault_reaction(name, tmp_path):
 def test_flood_loses_no_frame(tmp_path):
     """Under a flood at the bus's free capacity the log holds exactly the frames the plant,
     the ECU and the injector report having sent, and the logger reports no drop."""
-    rc, report, out = hil_run("fault_flood_unknown_ids", tmp_path)
+    rc, report, out = hil_run("fault_flood_unknown_ids", tmp_path, "--no-figures", timeout_s=600.0)
     assert report, out[-3000:]
     acc = report["frame_accounting"]
     inj = acc["sent_by"]["injector"]
