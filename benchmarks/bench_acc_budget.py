@@ -31,8 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_ecu  # noqa: E402
 
-from ecu import acc as acc_module  # noqa: E402
-from ecu import mpc as mpc_module  # noqa: E402
+from ecu.control import acc as acc_module  # noqa: E402
+from ecu.control import mpc as mpc_module  # noqa: E402
 
 
 def record_problems() -> tuple[list[tuple], object]:

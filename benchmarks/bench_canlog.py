@@ -1,7 +1,7 @@
 """Throughput of ``canlog`` on a synthetic candump log (default 10^6 lines).
 
 The log holds every periodic message of the DBC at its cycle time with 1 ms of send jitter
-(``dbc.logtools.synthetic_log``), about 1260 frames per second of bus time. Each case runs the
+(``dbc.log.logtools.synthetic_log``), about 1260 frames per second of bus time. Each case runs the
 console script's code in this process (stdout to /dev/null), ``--runs`` times; the report gives
 median / p99 / max wall time and lines per second at the median, as JSON then text on stdout.
 
@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dbc import canlog
 from dbc.codec import CanDatabase
-from dbc.logtools import LogReader, synthetic_log
+from dbc.log import canlog
+from dbc.log.logtools import LogReader, synthetic_log
 
 CASES: dict[str, list[str]] = {
     "read (LogReader only)": [],

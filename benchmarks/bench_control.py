@@ -36,12 +36,12 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-import ecu.mpc as mpc_module  # noqa: E402
-from ecu.control import Controller, ReferenceGenerator, VehicleState  # noqa: E402
-from ecu.control_config import load_control_config  # noqa: E402
-from ecu.model import S, rk4_step, steady_state  # noqa: E402
-from ecu.plan import Plan, PlanKind  # noqa: E402
-from ecu.vehicle_config import load_vehicle  # noqa: E402
+import ecu.control.mpc as mpc_module  # noqa: E402
+from ecu.calib.control_config import load_control_config  # noqa: E402
+from ecu.calib.vehicle import load_vehicle  # noqa: E402
+from ecu.control.controller import Controller, ReferenceGenerator, VehicleState  # noqa: E402
+from ecu.control.model import S, rk4_step, steady_state  # noqa: E402
+from ecu.planning.plan import Plan, PlanKind  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

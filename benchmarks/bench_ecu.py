@@ -2,14 +2,15 @@
 
 Feeds the vehicle frames of a recorded log (default: the replay reference, 15 s of paper
 Test 4: following, lane change) to the real ``EcuApp`` in lockstep through
-:class:`ecu.replay.ReplayBus`, and measures every cycle's compute time (receive, supervision,
+:class:`ecu.runtime.replay.ReplayBus`, and measures every cycle's compute time (receive,
+supervision,
 tactical, ACC, planning hand-off, MPC, monitor, actuation, transmit; the planner itself runs
 in its worker process as in the product). Reports median / p99 / max and the cycles that would
 have missed a 20 ms deadline, as JSON and a text table.
 
     python benchmarks/bench_ecu.py [--log LOG] [--runs 3] [--scenario NAME] [--json-only]
 
-Also reported: the same figures per stage (``ecu.app.CYCLE_STAGES``: rx, tactical, planning
+Also reported: the same figures per stage (``ecu.runtime.app.CYCLE_STAGES``: rx, tactical, planning
 hand-off, control, tx, from ``EcuApp.stats.stage_s``), the receive-side decode time
 (``rx_decode``: in lockstep every frame is decoded as it arrives, before the cycle it feeds,
 so it is timed around ``RxLayer.handle`` and added here; in realtime it is inside the cycle),
@@ -40,12 +41,12 @@ sys.path.insert(0, str(REPO))
 
 from benchmarks.suite import summary  # noqa: E402
 from dbc.codec import CanDatabase  # noqa: E402
-from ecu.app import CYCLE_STAGES, EcuApp  # noqa: E402
+from ecu.calib.ecu_config import load_ecu_config  # noqa: E402
+from ecu.calib.road import load_road  # noqa: E402
+from ecu.calib.vehicle import load_vehicle  # noqa: E402
 from ecu.cli import build_parser, overrides_from  # noqa: E402
-from ecu.ecu_config import load_ecu_config  # noqa: E402
-from ecu.replay import ReplayBus, read_frames  # noqa: E402
-from ecu.road import load_road  # noqa: E402
-from ecu.vehicle_config import load_vehicle  # noqa: E402
+from ecu.runtime.app import CYCLE_STAGES, EcuApp  # noqa: E402
+from ecu.runtime.replay import ReplayBus, read_frames  # noqa: E402
 from hil_tests.replay import REFERENCE_DIR, SCENARIO  # noqa: E402
 
 

@@ -19,13 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ecu.lane_change import plan_lane_change
-from ecu.path_planner import PathPlanner, RoadObstacle
-from ecu.planning import PlannerSetup, PlannerWorker, PlanningRequest
-from ecu.planning_config import load_planning_config
-from ecu.road import load_road
-from ecu.speed_planner import SpeedPlanner
-from ecu.vehicle_config import load_vehicle
+from ecu.calib.planning_config import load_planning_config
+from ecu.calib.road import load_road
+from ecu.calib.vehicle import load_vehicle
+from ecu.planning.lane_change import plan_lane_change
+from ecu.planning.path import PathPlanner, RoadObstacle
+from ecu.planning.planner import PlannerSetup, PlannerWorker, PlanningRequest
+from ecu.planning.speed import SpeedPlanner
 
 ROOT = Path(__file__).resolve().parents[1]
 MAPS = ROOT / "config" / "maps"
@@ -228,7 +228,7 @@ def bench_speed(cfg_all, point_counts: list[int], rounds: int) -> dict:
 
 def _speed_cost(cfg, ell, r) -> float:
     """The eq.-24 objective evaluated on a profile (same for every variant)."""
-    from ecu.spline import natural_spline_matrices
+    from ecu.planning.spline import natural_spline_matrices
 
     b = r.speed_mps**2
     ds = float(ell[1] - ell[0])

@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from ecu.road import load_road
+from ecu.calib.road import load_road
 from plant_sim.plant_config import load_plant
 from plant_sim.scenario import HostInit, LaneChange, SpeedPhase, TrafficSpec, Trigger
 from plant_sim.sim import ActuatorCommands, Simulation

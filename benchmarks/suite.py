@@ -6,7 +6,7 @@ Sections (each runs in its own process where it patches or hardens the interpret
 
 * ``ecu_cycle``: the whole ``EcuApp`` in lockstep on the input stream of each paper scenario
   (T3, T4, T5 recorded now by ``hil run NAME`` in lockstep, then replayed through
-  ``ecu.replay.ReplayBus`` by ``benchmarks/bench_ecu.py``): per-cycle compute time by stage
+  ``ecu.runtime.replay.ReplayBus`` by ``benchmarks/bench_ecu.py``): per-cycle compute time by stage
   (rx decode, rx supervision, tactical + ACC, planning hand-off, control, tx), the planner
   worker's compute time per plan and the MPC's QP solve time; p50 / p99 / max over all runs.
 * ``control``: the control step along lane changes (``bench_control.py``: linearisation,
@@ -14,7 +14,7 @@ Sections (each runs in its own process where it patches or hardens the interpret
 * ``planning``: path QP, speed planning variants, full planner (``bench_planning.py``).
 * ``codec``: encode and decode frames/s of every DBC message through ``dbc.codec``
   (E2E CRC and counter, range checks).
-* ``logger``: ``dbc.logger.CandumpLogger`` writing candump lines to a file, fed from a
+* ``logger``: ``dbc.bus.logger.CandumpLogger`` writing candump lines to a file, fed from a
   synthetic in-process bus and from python-can's ``virtual`` bus.
 * ``bus``: frames/s between two processes on the embedded bus, loss-checked
   (``python -m dbc.demo throughput``; needs the private network namespace).
@@ -365,7 +365,7 @@ def _bus_mix(n: int) -> list[Any]:
     import can
 
     from dbc.codec import CanDatabase
-    from dbc.logtools import synthetic_log
+    from dbc.log.logtools import synthetic_log
 
     msgs = []
     for line in synthetic_log(CanDatabase(), n / 1000.0 + 1.0):
@@ -388,7 +388,7 @@ def bench_logger(b: Budget, workdir: Path) -> dict[str, Any]:
     """Frames/s of ``CandumpLogger.run`` writing a candump file on disk."""
     import can
 
-    from dbc.logger import CandumpLogger
+    from dbc.bus.logger import CandumpLogger
 
     class FeedBus(can.BusABC):
         """Hands out a fixed list of frames, then nothing (the synthetic feed)."""

@@ -23,10 +23,10 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from dbc.bus import DEFAULT_BUS_SPEC, open_bus
+from dbc.bus.logger import read_candump
+from dbc.bus.netns import reexec_in_namespace_if_needed
+from dbc.bus.spec import DEFAULT_BUS_SPEC, open_bus
 from dbc.codec import CanDatabase, FramePacker, FrameParser
-from dbc.logger import read_candump
-from dbc.netns import reexec_in_namespace_if_needed
 from dbc.schedule import TxSchedule
 
 VEHICLE_NODES = ("ESP", "IMU", "EPS", "PCM", "LOC", "RADAR")
@@ -199,7 +199,7 @@ def _start_logger(bus_spec: str, log: Path, out: Path, extra: list[str]) -> subp
     ready = out / "logger.ready"
     ready.unlink(missing_ok=True)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "dbc.canlog", "record", "--bus", bus_spec, "--out", str(log)]
+        [sys.executable, "-m", "dbc.log.canlog", "record", "--bus", bus_spec, "--out", str(log)]
         + ["--ready-file", str(ready), *extra],
         stdin=subprocess.DEVNULL,
     )
@@ -256,7 +256,7 @@ def run_throughput(bus_spec: str, count: int, rate_hz: float, out: Path) -> dict
 
 
 def run_bus_demo(bus_spec: str, duration_s: float, out: Path) -> int:
-    from dbc.canlog import decode_lines
+    from dbc.log.canlog import decode_lines
 
     out.mkdir(parents=True, exist_ok=True)
     log = out / "candump.log"

@@ -25,7 +25,7 @@ import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import TYPE_CHECKING  # noqa: E402
 
-from dbc.bus import DEFAULT_BUS_SPEC, BusSpecError, open_bus  # noqa: E402
+from dbc.bus.spec import DEFAULT_BUS_SPEC, BusSpecError, open_bus  # noqa: E402
 from dbc.cli_util import (  # noqa: E402
     ignore_late_stop_signals,
     number_option_error,
@@ -34,7 +34,7 @@ from dbc.cli_util import (  # noqa: E402
 )
 
 if TYPE_CHECKING:
-    from ecu.app import Overrides
+    from ecu.runtime.app import Overrides
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -82,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def overrides_from(args: argparse.Namespace) -> Overrides:
     """The per-run settings of a parsed ``ecu`` command line (absent: the calibration's)."""
-    from ecu.app import Overrides
+    from ecu.runtime.app import Overrides
 
     return Overrides(
         desired_speed_mps=args.max_speed,
@@ -101,9 +101,9 @@ MAX_DURATION_S = 1e6
 def option_errors(args: argparse.Namespace) -> list[str | None]:
     """The one-line complaints about the numeric options (None for each one that is fine):
     finite, and within the range the calibration allows for the same setting."""
-    from ecu.config import field_bounds
-    from ecu.control_config import MonitorLimits
-    from ecu.ecu_config import DrivingParams
+    from ecu.calib.control_config import MonitorLimits
+    from ecu.calib.ecu_config import DrivingParams
+    from ecu.calib.loader import field_bounds
 
     return [
         number_option_error(
@@ -127,7 +127,7 @@ def _replay_frames(args: argparse.Namespace):
     ``ValueError`` with one line when the log cannot be replayed (empty, damaged, bad lines,
     no vehicle frame): a replay of part of a log would pass for a replay of all of it."""
     from dbc.codec import CanDatabase
-    from ecu.replay import read_frames
+    from ecu.runtime.replay import read_frames
 
     frames, errors = read_frames(args.replay)
     if errors:
@@ -146,15 +146,15 @@ def main(argv: list[str] | None = None) -> int:
     code = report_option_errors("ecu", option_errors(args))
     if code is not None:
         return code
-    from ecu.app import build_app
-    from ecu.config import ConfigError
-    from ecu.ecu_config import DEFAULT_ECU_CONFIG, load_ecu_config
+    from ecu.calib.ecu_config import DEFAULT_ECU_CONFIG, load_ecu_config
+    from ecu.calib.loader import ConfigError
+    from ecu.runtime.app import build_app
 
     out_file = None
     try:
         cfg = load_ecu_config(args.config or DEFAULT_ECU_CONFIG)
         if args.replay is not None:
-            from ecu.replay import ReplayBus
+            from ecu.runtime.replay import ReplayBus
 
             frames, own = _replay_frames(args)
             out_file = args.out.open("w") if args.out is not None else None
@@ -181,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: app.stop())
-    from ecu.rx import SentFrameCounter
+    from ecu.io.rx import SentFrameCounter
 
     sent = SentFrameCounter(bus)
     try:

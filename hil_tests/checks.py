@@ -107,11 +107,11 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ecu.config import ConfigError, field_bounds, from_mapping, rng
-from ecu.control_config import MonitorLimits
-from ecu.ecu_config import DrivingParams
-from ecu.supervision import ControllerState, FaultCode
-from ecu.tactical import TacticalState
+from ecu.calib.control_config import MonitorLimits
+from ecu.calib.ecu_config import DrivingParams
+from ecu.calib.loader import ConfigError, field_bounds, from_mapping, rng
+from ecu.safety.supervision import ControllerState, FaultCode
+from ecu.tactical.state_machine import TacticalState
 
 Intervals = tuple[tuple[float, float], ...]
 """Time intervals ``(t0, t1)`` on a run log's time base (simulated seconds in lockstep)."""

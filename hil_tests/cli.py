@@ -18,7 +18,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from dbc.bus import DEFAULT_BUS_SPEC, BusSpecError
+from dbc.bus.spec import DEFAULT_BUS_SPEC, BusSpecError
 from dbc.cli_util import number_option_error, parse_cli, report_option_errors
 
 
@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
         from dbc.demo import main as demo_main
 
         return demo_main(["bus", "--out", str(args.out), "--duration", str(args.duration)])
-    from ecu.config import ConfigError
+    from ecu.calib.loader import ConfigError
     from hil_tests.runner import (
         check_bus_spec,
         check_timeout,
@@ -83,11 +83,11 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ConfigError, BusSpecError, ValueError) as exc:
         print(f"hil: {exc}", file=sys.stderr)
         return 2
-    from dbc.netns import reexec_in_namespace_if_needed
+    from dbc.bus.netns import reexec_in_namespace_if_needed
 
     if args.bus.startswith("udp_multicast"):
         reexec_in_namespace_if_needed()
-    from dbc.bus import open_bus
+    from dbc.bus.spec import open_bus
 
     try:  # the bus opens here (inside its namespace), or the run cannot start
         open_bus(args.bus).shutdown()

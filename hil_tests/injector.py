@@ -30,11 +30,11 @@ from pathlib import Path
 
 import can
 
-from dbc.bus import DEFAULT_BUS_SPEC, BusSpecError, open_bus
+from dbc.bus.spec import DEFAULT_BUS_SPEC, BusSpecError, open_bus
 from dbc.busload import BITRATE_BPS, bus_load, worst_case_frame_bits
 from dbc.cli_util import ignore_late_stop_signals
 from dbc.codec import CanDatabase, FramePacker
-from ecu.config import ConfigError
+from ecu.calib.loader import ConfigError
 from plant_sim.faults import FloodSpec, InjectorSection
 from plant_sim.scenario import load_scenario
 

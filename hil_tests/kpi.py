@@ -27,10 +27,10 @@ from scipy.signal import butter, sosfiltfilt
 
 from dbc.benchclock import BenchClock
 from dbc.codec import CanDatabase, FrameParser
-from dbc.logtools import LogLineError, iter_log, open_log
-from ecu.road import ReferencePath, Road
-from ecu.supervision import ControllerState, FaultCode
-from ecu.tactical import TacticalState
+from dbc.log.logtools import LogLineError, iter_log, open_log
+from ecu.calib.road import ReferencePath, Road
+from ecu.safety.supervision import ControllerState, FaultCode
+from ecu.tactical.state_machine import TacticalState
 from hil_tests.platform_monitor import Stall
 
 _SERIES = {

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dbc.codec import CanDatabase
-from ecu.replay import read_frames
+from ecu.runtime.replay import read_frames
 
 REFERENCE_DIR = Path(__file__).with_name("reference")
 SCENARIO = "t4_overtake_straight"

@@ -32,13 +32,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from dbc.bus import DEFAULT_BUS_SPEC, BusSpecError, open_bus, parse_bus_spec
+from dbc.bus.spec import DEFAULT_BUS_SPEC, BusSpecError, open_bus, parse_bus_spec
 from dbc.codec import CanDatabase, FrameParser
-from ecu.config import ConfigError
-from ecu.road import load_road
-from ecu.supervision import ControllerState
-from ecu.tactical import TacticalState
-from ecu.vehicle_config import load_vehicle
+from ecu.calib.loader import ConfigError
+from ecu.calib.road import load_road
+from ecu.calib.vehicle import load_vehicle
+from ecu.safety.supervision import ControllerState
+from ecu.tactical.state_machine import TacticalState
 from hil_tests.checks import (
     CheckResult,
     ChecksSection,
@@ -89,7 +89,7 @@ def validate_scenario(path: Path) -> Scenario:
     :class:`ConfigError` naming the file and the field: the scenario's schema, its map (loads,
     and the scenario fits it: lanes, stations, offsets), its vehicle, its ``ecu`` section
     (ranges as ``ecu`` accepts them; its calibration file loads) and ``checks`` section."""
-    from ecu.ecu_config import load_ecu_config
+    from ecu.calib.ecu_config import load_ecu_config
 
     sc = load_scenario(path)
     road = load_road(sc.map_path)
@@ -639,8 +639,8 @@ def monitor_limits() -> MonitorLimits:
     """The output monitor's limits from the ECU's control calibration (never duplicated)."""
     import math
 
-    from ecu.control_config import load_control_config
-    from ecu.ecu_config import DEFAULT_ECU_CONFIG, load_ecu_config
+    from ecu.calib.control_config import load_control_config
+    from ecu.calib.ecu_config import DEFAULT_ECU_CONFIG, load_ecu_config
 
     cfg = load_ecu_config(DEFAULT_ECU_CONFIG)
     ctrl = load_control_config(cfg.path(cfg.control_config))
@@ -656,8 +656,8 @@ def input_timeout_min_s(sc: Scenario, path: Path) -> float:
     """The ECU's shortest input timeout in this scenario's configuration (its supervised
     messages' DBC cycle times and the supervision's timeout factor, as the ECU computes it)."""
     from dbc.codec import CanDatabase
-    from ecu.ecu_config import DEFAULT_ECU_CONFIG, load_ecu_config
-    from ecu.supervision import MessageMonitor
+    from ecu.calib.ecu_config import DEFAULT_ECU_CONFIG, load_ecu_config
+    from ecu.safety.supervision import MessageMonitor
 
     config = scenario_sections(path, sc)[0].config
     cfg = load_ecu_config(DEFAULT_ECU_CONFIG if config is None else path.parent / config)

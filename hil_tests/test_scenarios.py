@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dbc.canlog import iter_log
+from dbc.log.canlog import iter_log
 from hil_tests.checks import check_margins
 from hil_tests.harness import hil_run, known_failures_only, slow_host
 from hil_tests.kpi import read_run_log

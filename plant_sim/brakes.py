@@ -11,7 +11,7 @@ at least ``hold_torque_nm`` until the throttle passes ``hold_release_throttle``.
 
 from __future__ import annotations
 
-from ecu.vehicle_config import Brakes
+from ecu.calib.vehicle import Brakes
 from plant_sim.plant_config import AbsParams, BrakeActuatorParams
 
 __all__ = ["BrakeSystem"]

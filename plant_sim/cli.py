@@ -10,14 +10,14 @@ import signal
 import sys
 from pathlib import Path
 
-from dbc.bus import DEFAULT_BUS_SPEC, BusSpecError, open_bus
+from dbc.bus.spec import DEFAULT_BUS_SPEC, BusSpecError, open_bus
 from dbc.cli_util import (
     ignore_late_stop_signals,
     number_option_error,
     parse_cli,
     report_option_errors,
 )
-from ecu.config import ConfigError
+from ecu.calib.loader import ConfigError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,7 +47,7 @@ MAX_WAIT_S = 3600.0
 
 def option_errors(args: argparse.Namespace) -> list[str | None]:
     """One-line complaints about the numeric options (None for each one that is fine)."""
-    from ecu.config import field_bounds
+    from ecu.calib.loader import field_bounds
     from plant_sim.scenario import Scenario
 
     return [

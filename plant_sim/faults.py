@@ -41,7 +41,7 @@ from typing import Literal
 
 import can
 
-from ecu.config import ConfigError, rng
+from ecu.calib.loader import ConfigError, rng
 
 FrameFaultKind = Literal[
     "drop", "delay", "duplicate", "reorder", "bit_flip", "wrong_dlc", "silence", "raw_value"

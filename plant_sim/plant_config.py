@@ -1,7 +1,7 @@
 """Schema of the plant-only section ``plant:`` of the shared vehicle calibration file.
 
 The shared sections (Table A1/A2: mass, geometry, MF constants of the ECU model, engine map,
-gear ratios, brake split) are read through :mod:`ecu.vehicle_config`; this module validates what
+gear ratios, brake split) are read through :mod:`ecu.calib.vehicle`; this module validates what
 only the simulator needs: the fuller per-axle tyre model, relaxation lengths, suspension load
 transfer, EPS, gearbox and converter, brake actuator and ABS. Load with :func:`load_plant`.
 """
@@ -11,8 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ecu.config import ConfigError, from_mapping, rng
-from ecu.vehicle_config import VehicleCalibration, load_vehicle
+from ecu.calib.loader import ConfigError, from_mapping, rng
+from ecu.calib.vehicle import VehicleCalibration, load_vehicle
 
 __all__ = [
     "AbsParams",

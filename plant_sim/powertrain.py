@@ -23,7 +23,7 @@ from __future__ import annotations
 import bisect
 import math
 
-from ecu.vehicle_config import VehicleCalibration
+from ecu.calib.vehicle import VehicleCalibration
 from plant_sim.plant_config import PlantParams
 
 __all__ = ["AutomaticPowertrain", "interp1"]

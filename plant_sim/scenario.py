@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ecu.config import ConfigError, load_dataclass, rng
+from ecu.calib.loader import ConfigError, load_dataclass, rng
 from plant_sim.faults import FaultsSection
 
 __all__ = [
@@ -235,7 +235,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def check_against_map(sc: Scenario, road: Any, source: str | Path | None = None) -> None:
     """Raise :class:`ConfigError` (naming the scenario file and the field) unless the scenario
-    fits its map (an :class:`ecu.road.Road`): every lane it names exists, the host starts on
+    fits its map (an :class:`ecu.calib.road.Road`): every lane it names exists, the host starts on
     the road (station within the map, offset between the road edges), every vehicle starts on
     the map and within a lane width of the road edges, and every station trigger lies on the
     map. A scenario that does not fit would start a run that cannot mean anything (the host

@@ -48,8 +48,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ecu.road import Road, load_road
-from ecu.vehicle_config import VehicleCalibration
+from ecu.calib.road import Road, load_road
+from ecu.calib.vehicle import VehicleCalibration
 from plant_sim.brakes import BrakeSystem
 from plant_sim.plant_config import PlantParams, load_plant
 from plant_sim.powertrain import AutomaticPowertrain

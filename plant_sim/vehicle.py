@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 
-from ecu.vehicle_config import VehicleCalibration
+from ecu.calib.vehicle import VehicleCalibration
 from plant_sim.plant_config import PlantParams
 from plant_sim.tyre import MagicFormulaTyre
 

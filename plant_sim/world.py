@@ -2,7 +2,8 @@
 each axle, collisions (oriented boxes, separating-axis test, with the contact normal and the
 closing speed across it) and road-boundary departure.
 
-The road is :class:`ecu.road.Road` (the same map file the ECU loads); nothing here re-implements
+The road is :class:`ecu.calib.road.Road` (the same map file the ECU loads); nothing here
+re-implements
 it. Road queries are the costly part of a 1 kHz step, so the host is projected onto the road
 (``to_road`` with the previous station as hint) every ``refresh_steps`` steps and its station
 extrapolated in between; friction and the departure test use that refresh. Collision

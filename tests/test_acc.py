@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ecu.acc import AccMpc
-from ecu.control_config import load_control_config
-from ecu.mpc import QpStatus
-from ecu.vehicle_config import load_vehicle
+from ecu.calib.control_config import load_control_config
+from ecu.calib.vehicle import load_vehicle
+from ecu.control.acc import AccMpc
+from ecu.control.mpc import QpStatus
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = load_control_config(ROOT / "config/ecu/control.yaml").acc
@@ -147,7 +147,7 @@ def test_non_finite_inputs_raise() -> None:
 
 
 def test_changing_the_time_headway_rebuilds_the_prediction() -> None:
-    """The tactical layer may replace ``cfg`` with another tau_d (as ecu.app does)."""
+    """The tactical layer may replace ``cfg`` with another tau_d (as ecu.runtime.app does)."""
     acc = AccMpc(CONFIG, LENGTH)
     acc.step(20.0, 50.0, 20.0)
     acc.cfg = dataclasses.replace(acc.cfg, time_headway_s=1.0)

@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ecu.actuation import RPM_PER_RADPS, Actuation, ActuationFlag, ThrottleMap
-from ecu.control_config import ActuationConfig
-from ecu.vehicle_config import load_vehicle
+from ecu.calib.control_config import ActuationConfig
+from ecu.calib.vehicle import load_vehicle
+from ecu.control.actuation import RPM_PER_RADPS, Actuation, ActuationFlag, ThrottleMap
 
 ROOT = Path(__file__).resolve().parents[1]
 VEHICLE = load_vehicle(ROOT / "config/vehicles/e_class_sedan.yaml")

@@ -1,4 +1,4 @@
-"""Baseline path planners of the Test-1 study (ecu.baselines) and their shared metrics."""
+"""Baseline path planners of the Test-1 study (tools.baselines) and their shared metrics."""
 
 from __future__ import annotations
 
@@ -12,7 +12,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import fresnel
 
-from ecu.baselines import (
+from ecu.calib.planning_config import load_planning_config
+from ecu.calib.road import Road, load_road
+from ecu.calib.vehicle import load_vehicle
+from ecu.planning.path import RoadObstacle
+from tools.baselines import (
     ElasticBandConfig,
     ElasticBandPlanner,
     FreeSpace,
@@ -25,13 +29,9 @@ from ecu.baselines import (
     evaluate_path,
     plan_path_qp,
 )
-from ecu.baselines.common import footprint_corners, polygon_distance, rasterise
-from ecu.baselines.elastic_band import build_hazard_map
-from ecu.baselines.harmonic_potential import solve_field
-from ecu.path_planner import RoadObstacle
-from ecu.planning_config import load_planning_config
-from ecu.road import Road, load_road
-from ecu.vehicle_config import load_vehicle
+from tools.baselines.common import footprint_corners, polygon_distance, rasterise
+from tools.baselines.elastic_band import build_hazard_map
+from tools.baselines.harmonic_potential import solve_field
 
 ROOT = Path(__file__).resolve().parents[1]
 PATH_CFG = load_planning_config(ROOT / "config/ecu/planning.yaml").path
@@ -315,8 +315,8 @@ def test_qp_adapter_pins_start_and_goal():
 
 
 def test_config_defaults_validate_through_the_shared_loader():
-    from ecu.baselines.harmonic_potential import HarmonicPotentialConfig
-    from ecu.config import ConfigError, from_mapping
+    from ecu.calib.loader import ConfigError, from_mapping
+    from tools.baselines.harmonic_potential import HarmonicPotentialConfig
 
     for cls in (ElasticBandConfig, HarmonicPotentialConfig, RrtConfig):
         d = dataclasses.asdict(cls())

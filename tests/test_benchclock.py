@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from dbc.benchclock import LOCKSTEP_EPOCH_S
+from dbc.bus.logger import format_candump_line
 from dbc.codec import FramePacker
-from dbc.logger import format_candump_line
 from hil_tests.kpi import read_run_log
 
 

@@ -9,7 +9,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dbc.bus import (
+from dbc.bus.netns import namespace_argv
+from dbc.bus.spec import (
     DEFAULT_MULTICAST_GROUP,
     BusSpecError,
     HostNamespaceRefused,
@@ -18,7 +19,6 @@ from dbc.bus import (
     parse_bus_spec,
     socketcan_available,
 )
-from dbc.netns import namespace_argv
 from tests.conftest import REPO, run, script
 
 
@@ -71,7 +71,7 @@ def test_multicast_in_private_namespace_behaves_like_vcan():
     code = textwrap.dedent(
         """
         import json, socket, can
-        from dbc.bus import open_bus
+        from dbc.bus.spec import open_bus
         buses = [open_bus("udp_multicast") for _ in range(3)]
         for i, b in enumerate(buses):
             for k in range(50):
@@ -137,7 +137,7 @@ def test_multicast_drain_does_not_stop_at_own_frames():
     code = textwrap.dedent(
         """
         import json, time, can
-        from dbc.bus import open_bus
+        from dbc.bus.spec import open_bus
         me, other = open_bus("udp_multicast"), open_bus("udp_multicast")
         for k in range(20):
             me.send(can.Message(arbitration_id=0x200, data=bytes([k]), is_extended_id=False))

@@ -22,11 +22,11 @@ from pathlib import Path
 import can
 import pytest
 
-from dbc import canlog
 from dbc.benchclock import LOCKSTEP_EPOCH_S
+from dbc.bus.logger import CandumpLogger
 from dbc.codec import CanDatabase, FramePacker
-from dbc.logger import CandumpLogger
-from dbc.logtools import LogReader
+from dbc.log import canlog
+from dbc.log.logtools import LogReader
 
 LOG2ASC = shutil.which("log2asc")
 ASC2LOG = shutil.which("asc2log")

@@ -1,4 +1,5 @@
-"""canlog and dbc.logtools: reader (can-utils variants, fuzz), stats, E2E scan, plot, convert."""
+"""canlog and dbc.log.logtools: reader (can-utils variants, fuzz), stats, E2E scan, plot,
+convert."""
 
 from __future__ import annotations
 
@@ -18,11 +19,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dbc import canlog, logtools
+from dbc.bus.logger import format_candump_line
 from dbc.busload import bus_load, worst_case_frame_bits
 from dbc.codec import FramePacker, Reject, e2e_crc
-from dbc.logger import format_candump_line
-from dbc.logtools import (
+from dbc.log import canlog, logtools
+from dbc.log.logtools import (
     E2EScanner,
     EmptyLogError,
     LogFrame,

@@ -31,8 +31,8 @@ import numpy as np
 import pytest
 
 from dbc.codec import CanDatabase, FramePacker, e2e_crc
-from ecu.supervision import ControllerState, FaultCode
-from ecu.tactical import TacticalState
+from ecu.safety.supervision import ControllerState, FaultCode
+from ecu.tactical.state_machine import TacticalState
 from hil_tests.checks import (
     Bound,
     ChecksSection,

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ecu.config import ConfigError
-from ecu.road import load_road
+from ecu.calib.loader import ConfigError
+from ecu.calib.road import load_road
 from hil_tests.checks import (
     EMPTY_WINDOW,
     KPI_NAMES,

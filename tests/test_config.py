@@ -11,8 +11,8 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ecu.config import ConfigError, from_mapping, load_yaml, rng
-from ecu.vehicle_config import load_vehicle
+from ecu.calib.loader import ConfigError, from_mapping, load_yaml, rng
+from ecu.calib.vehicle import load_vehicle
 from tests.conftest import REPO
 
 VEHICLE = REPO / "config" / "vehicles" / "e_class_sedan.yaml"

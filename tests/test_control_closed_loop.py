@@ -1,6 +1,6 @@
 """Controller facade in closed loop on the 5-DOF model (no bus), plus reference and signs.
 
-The plant is the nonlinear 5-DOF model of ecu.model integrated with RK4 at 1 ms (20 steps
+The plant is the nonlinear 5-DOF model of ecu.control.model integrated with RK4 at 1 ms (20 steps
 per 20 ms control cycle), the commands held over the cycle; the standstill test uses
 linearly-implicit 2 ms substeps instead (RK4 is unstable on the stiff wheel modes there).
 """
@@ -14,13 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ecu.control import Controller, ReferenceGenerator, VehicleState
-from ecu.control_config import load_control_config
-from ecu.model import S, rk4_step, rosenbrock_euler_step, steady_state
-from ecu.monitor import CommandSource
-from ecu.mpc import MpcSolution, QpInfo, QpStatus
-from ecu.plan import Plan, PlanKind
-from ecu.vehicle_config import load_vehicle
+from ecu.calib.control_config import load_control_config
+from ecu.calib.vehicle import load_vehicle
+from ecu.control.controller import Controller, ReferenceGenerator, VehicleState
+from ecu.control.model import S, rk4_step, rosenbrock_euler_step, steady_state
+from ecu.control.mpc import MpcSolution, QpInfo, QpStatus
+from ecu.planning.plan import Plan, PlanKind
+from ecu.safety.monitor import CommandSource
 
 ROOT = Path(__file__).resolve().parents[1]
 VEHICLE = load_vehicle(ROOT / "config/vehicles/e_class_sedan.yaml")

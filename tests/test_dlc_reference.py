@@ -1,4 +1,4 @@
-"""The ISO 3888-1 double lane change as map data (ecu.road reference_path), its use by the
+"""The ISO 3888-1 double lane change as map data (ecu.calib.road reference_path), its use by the
 planner (Test 2, with and without path planning) and the course KPIs of hil_tests.kpi."""
 
 from __future__ import annotations
@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import yaml
 
-from ecu.config import ConfigError
-from ecu.plan import PlanKind
-from ecu.planning import Planner, PlanningRequest
-from ecu.planning_config import load_planning_config
-from ecu.road import load_road
-from ecu.vehicle_config import load_vehicle
+from ecu.calib.loader import ConfigError
+from ecu.calib.planning_config import load_planning_config
+from ecu.calib.road import load_road
+from ecu.calib.vehicle import load_vehicle
+from ecu.planning.plan import PlanKind
+from ecu.planning.planner import Planner, PlanningRequest
 from hil_tests.kpi import RunLog, Series, course_kpis
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 
 from dbc.codec import CanDatabase, FramePacker, FrameParser, e2e_crc
-from ecu.app import EcuApp
-from ecu.ecu_config import load_ecu_config
-from ecu.road import load_road
-from ecu.supervision import ControllerState, FaultCode
-from ecu.vehicle_config import load_vehicle
+from ecu.calib.ecu_config import load_ecu_config
+from ecu.calib.road import load_road
+from ecu.calib.vehicle import load_vehicle
+from ecu.runtime.app import EcuApp
+from ecu.safety.supervision import ControllerState, FaultCode
 from tests.conftest import REPO, FakeClock
 
 DB = CanDatabase()
@@ -299,7 +299,7 @@ def test_monitor_interventions_count_clips_of_engaged_cycles_only(rig):
     intervention; each engaged cycle the monitor clipped counts once, and once per limit."""
     from dataclasses import replace
 
-    from ecu.monitor import LimitFlag
+    from ecu.safety.monitor import LimitFlag
 
     app, _, run, _ = rig
     calls = {"engaged": 0, "shadow": 0}
@@ -358,10 +358,10 @@ def test_frames_wait_for_the_transmit_phase_of_the_cycle(rig):
 def test_latency_compensation_starts_the_mpc_from_the_predicted_state():
     """The MPC solves from the state predicted ``latency_s`` ahead with the previous command
     held: on a straight at 20 m/s the prediction is 20 m/s x latency further along."""
-    from ecu.control import Controller, VehicleState
-    from ecu.control_config import load_control_config
-    from ecu.model import S, steady_state
-    from ecu.plan import Plan, PlanKind
+    from ecu.calib.control_config import load_control_config
+    from ecu.control.controller import Controller, VehicleState
+    from ecu.control.model import S, steady_state
+    from ecu.planning.plan import Plan, PlanKind
 
     ctrl = Controller(load_control_config(REPO / "config/ecu/control.yaml"), VEHICLE)
     x, _ = steady_state(20.0, ctrl.params)

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from dbc.busload import BITRATE_BPS, bus_load, worst_case_frame_bits
 from dbc.codec import CanDatabase, FramePacker, FrameParser, Reject
-from ecu.config import ConfigError, from_mapping
+from ecu.calib.loader import ConfigError, from_mapping
 from hil_tests import kpi
 from hil_tests.checks import parse_sections
 from hil_tests.injector import Injector, flood_frame, flood_rate_fps

@@ -5,8 +5,8 @@ A log is drawn as a list of lines, each a valid ``candump -l`` line of a known f
 extended, remote ``R``/``R5``, CAN FD ``##F``, error frames, ``candump -x`` direction flags,
 ``.``-separated bytes, the ``_D`` raw-DLC suffix, CRLF ends), a known-bad line (bad time stamp,
 missing parts, bad hex, odd-length or over-long data, bad IDs, NUL and non-UTF-8 bytes), or a
-blank line. Every reader of the project (``dbc.logtools.LogReader`` in chunks of any size,
-``iter_log`` over text lines, ``ecu.replay.read_frames`` and ``hil_tests.kpi.read_run_log``
+blank line. Every reader of the project (``dbc.log.logtools.LogReader`` in chunks of any size,
+``iter_log`` over text lines, ``ecu.runtime.replay.read_frames`` and ``hil_tests.kpi.read_run_log``
 over a file) must give exactly the good lines' frames, in order, and one error per bad line
 naming that line. The tests complement ``tests/test_canlog.py`` (fast path = full grammar,
 random bytes, chunking), which they do not repeat.
@@ -26,7 +26,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dbc.logtools import (
+from dbc.log.logtools import (
     EmptyLogError,
     LogLineError,
     LogReader,
@@ -34,7 +34,7 @@ from dbc.logtools import (
     iter_log,
     parse_line,
 )
-from ecu.replay import read_frames
+from ecu.runtime.replay import read_frames
 from hil_tests.kpi import read_run_log
 from tests.fuzz_support import fuzz_settings, scratch_dir
 
@@ -297,7 +297,7 @@ def test_replay_reader(log, compressed):
     path = _SCRATCH / ("replay.log.gz" if compressed else "replay.log")
     path.write_bytes(gzip.compress(log.blob) if compressed else log.blob)
     frames, errors = read_frames(path)
-    _check(log, frames, errors, "ecu.replay.read_frames")
+    _check(log, frames, errors, "ecu.runtime.replay.read_frames")
 
 
 @fuzz_settings(40)

@@ -3,7 +3,7 @@
 Extends ``tests/test_codec.py`` (SI round trip, bit flips, random payloads on known IDs) to
 what it leaves out: any arbitration ID (also a 29-bit value flagged standard, as a broken
 interface could deliver), DLCs that disagree with the payload, remote, error and CAN FD frames
-(with BRS/ESI), up to 64 data bytes, odd time stamps; and the ECU's :class:`ecu.rx.RxLayer`
+(with BRS/ESI), up to 64 data bytes, odd time stamps; and the ECU's :class:`ecu.io.rx.RxLayer`
 draining a bus full of such frames between good ones. Properties: nothing raises; every frame
 is either accepted (values finite and inside their DBC range) or counted exactly once as a
 rejection, a spoof or an ignored frame; the counters stay bounded under a flood; a good
@@ -23,9 +23,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from dbc.codec import CanDatabase, FramePacker, FrameParser, Reject, e2e_crc
-from ecu.ecu_config import load_ecu_config
-from ecu.rx import RxLayer
-from ecu.supervision import Supervisor
+from ecu.calib.ecu_config import load_ecu_config
+from ecu.io.rx import RxLayer
+from ecu.safety.supervision import Supervisor
 from tests.fuzz_support import fuzz_settings
 
 DB = CanDatabase()

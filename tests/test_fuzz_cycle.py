@@ -1,7 +1,8 @@
 """Cycle-level fuzz of the ECU (DESIGN.md §9, issue #23 item 1): no frame, however valid its
 CRC, may crash or stall the 20 ms loop.
 
-Hypothesis drives the ECU's real cycle (:meth:`ecu.app.EcuApp.cycle`, on python-can's virtual
+Hypothesis drives the ECU's real cycle (:meth:`ecu.runtime.app.EcuApp.cycle`, on python-can's
+virtual
 bus, as ``tests/test_ecu_app.py`` does) with E2E-valid frames of every message the ECU
 consumes, whose decoded values are arbitrary within the DBC ranges: the range edges, zero,
 any value between, poses anywhere (on, near and far off the map), speeds up to the DBC's
@@ -9,7 +10,7 @@ limits in either direction, radar objects in every slot, and "NaN-equivalent" ra
 (all bits of a signal set, with a valid CRC). Frames may also be missing. Asserted:
 
 * no exception leaves the cycle, and none is raised inside it either: the input guards (the
-  codec's range check, the plausibility checks of :mod:`ecu.plausibility`) handle every input
+  codec's range check, the plausibility checks of :mod:`ecu.safety.plausibility`) handle every input
   before the catch-all of the cycle would have to (``CycleExceptions`` stays 0);
 * the loop never stalls: every cycle sends exactly one status frame, echoing its step;
 * every enabled command is within the output monitor's limits (steering-wheel angle, its
@@ -35,20 +36,20 @@ from hypothesis import Phase, find, given, settings
 from hypothesis import strategies as st
 
 from dbc.codec import CanDatabase, FramePacker, FrameParser, e2e_crc
-from ecu.app import EcuApp
-from ecu.ecu_config import load_ecu_config
-from ecu.monitor import OutputMonitor
-from ecu.plausibility import InputPlausibility
-from ecu.road import load_road
-from ecu.supervision import ControllerState, FaultCode
-from ecu.vehicle_config import load_vehicle
+from ecu.calib.ecu_config import load_ecu_config
+from ecu.calib.road import load_road
+from ecu.calib.vehicle import load_vehicle
+from ecu.runtime.app import EcuApp
+from ecu.safety.monitor import OutputMonitor
+from ecu.safety.plausibility import InputPlausibility
+from ecu.safety.supervision import ControllerState, FaultCode
 from tests.conftest import REPO
 from tests.fuzz_support import fuzz_settings
 
 pytestmark = pytest.mark.filterwarnings(
     # extreme (in-range) speeds and wheel speeds make the MPC's linearisation point diverge
     # along its horizon: 1/cosh(u/u_floor)^2 of the rolling resistance's slope overflows to
-    # its limit 0 (ecu/model.py), a correct value; the output monitor judges the result
+    # its limit 0 (ecu/control/model.py), a correct value; the output monitor judges the result
     "ignore:overflow encountered:RuntimeWarning"
 )
 DB = CanDatabase()
@@ -442,7 +443,7 @@ def test_the_fuzzer_fails_without_the_cycle_guard(monkeypatch):
     off-map points, as issue #23's crash, with the plausibility check removed so that such a
     point gets there) is caught and counted (INTERNAL_ERROR) with the cycle's catch-all in
     place (the fuzzer fails: CycleExceptions > 0) and escapes once the catch-all is removed."""
-    import ecu.app as app_module
+    import ecu.runtime.app as app_module
 
     real = app_module.EcuApp.road_pose
 
@@ -470,7 +471,7 @@ def test_a_raising_stage_is_contained_counted_and_reported(guarded, monkeypatch)
     stderr (not one per cycle), a count per cycle, FAULT / INTERNAL_ERROR in every status
     frame from then on, commands disabled, and the loop runs on (every cycle sends its
     frames). Without the catch-all the exception ends the loop."""
-    import ecu.app as app_module
+    import ecu.runtime.app as app_module
 
     def boom(self, *args, **kwargs):
         raise ZeroDivisionError("planted")

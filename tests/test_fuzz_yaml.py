@@ -5,7 +5,7 @@ calibrations, every scenario) is mutated: a key deleted, a value of the wrong ty
 value (string, list, null, NaN, inf, negative, huge), an unknown key, the text truncated, bytes
 replaced or inserted, non-UTF-8 bytes, YAML bombs within reason (deep nesting, aliases).
 Property: the loader returns an object whose every float is finite, or raises
-:class:`ecu.config.ConfigError` whose message starts with the file name and names the dotted
+:class:`ecu.calib.loader.ConfigError` whose message starts with the file name and names the dotted
 field path it is about; never another exception type.
 
 ``CAO_FUZZ_EXAMPLES`` (set by ``tools/fuzz.py``) raises the number of examples per property.
@@ -26,12 +26,12 @@ import yaml
 from hypothesis import given
 from hypothesis import strategies as st
 
-from ecu.config import ConfigError
-from ecu.control_config import load_control_config
-from ecu.ecu_config import load_ecu_config
-from ecu.planning_config import load_planning_config
-from ecu.road import Road, load_road
-from ecu.vehicle_config import load_vehicle
+from ecu.calib.control_config import load_control_config
+from ecu.calib.ecu_config import load_ecu_config
+from ecu.calib.loader import ConfigError
+from ecu.calib.planning_config import load_planning_config
+from ecu.calib.road import Road, load_road
+from ecu.calib.vehicle import load_vehicle
 from hil_tests.checks import parse_sections
 from plant_sim.plant_config import load_plant
 from plant_sim.scenario import load_scenario

@@ -10,9 +10,9 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from ecu.road import Road
-from ecu.supervision import ControllerState, FaultCode
-from ecu.tactical import TacticalState
+from ecu.calib.road import Road
+from ecu.safety.supervision import ControllerState, FaultCode
+from ecu.tactical.state_machine import TacticalState
 from hil_tests import kpi
 from hil_tests.kpi import Geometry, RunLog, Series, compute_kpis
 
@@ -215,8 +215,8 @@ def test_lane_deviation_leaves_the_course_to_the_course_kpis() -> None:
 
 
 def _course_spec():
-    from ecu.config import from_mapping
-    from ecu.road import MapSpec
+    from ecu.calib.loader import from_mapping
+    from ecu.calib.road import MapSpec
 
     return from_mapping(
         MapSpec,

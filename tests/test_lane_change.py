@@ -9,10 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ecu.lane_change import LaneChangeProfile, lane_change_distance_m, plan_lane_change, plan_return
-from ecu.path_planner import PathPlanner, RoadObstacle
-from ecu.planning_config import LaneChangeConfig, load_planning_config
-from ecu.road import load_road
+from ecu.calib.planning_config import LaneChangeConfig, load_planning_config
+from ecu.calib.road import load_road
+from ecu.planning.lane_change import (
+    LaneChangeProfile,
+    lane_change_distance_m,
+    plan_lane_change,
+    plan_return,
+)
+from ecu.planning.path import PathPlanner, RoadObstacle
 
 ROOT = Path(__file__).resolve().parents[1]
 PCFG = load_planning_config(ROOT / "config/ecu/planning.yaml")
@@ -71,7 +76,7 @@ def test_anchor_points_and_reference():
 
 
 def test_config_validation():
-    from ecu.config import ConfigError, from_mapping
+    from ecu.calib.loader import ConfigError, from_mapping
 
     with pytest.raises(ConfigError, match="min_distance_m"):
         from_mapping(LaneChangeConfig, {"anchor_distance_m": 40.0, "min_distance_m": 60.0})

@@ -9,9 +9,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from dbc.benchclock import LOCKSTEP_EPOCH_S
-from dbc.canlog import LogLineError, iter_log, parse_line
+from dbc.bus.logger import CandumpLogger, format_candump_line, read_candump
 from dbc.codec import FramePacker
-from dbc.logger import CandumpLogger, format_candump_line, read_candump
+from dbc.log.canlog import LogLineError, iter_log, parse_line
 from tests.conftest import run, script
 
 

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from ecu.loop import (
+from ecu.runtime.loop import (
     CycleScheduler,
     StealMeter,
     collect_in_slack,

@@ -1,4 +1,5 @@
-"""MacAdam's optimal preview driver model (ecu.macadam): the law, signs, driver dynamics, and
+"""MacAdam's optimal preview driver model (ecu.control.macadam): the law, signs, driver dynamics,
+and
 closed loop through the control facade on the ECU's 5-DOF model."""
 
 from __future__ import annotations
@@ -10,15 +11,15 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from ecu.config import ConfigError, from_mapping, load_yaml
-from ecu.control import Controller, VehicleState
-from ecu.control_config import ControlConfig, load_control_config
-from ecu.macadam import MacadamPreviewDriver, preview_gain
-from ecu.model import ModelParameters, S, rk4_step, steady_state
-from ecu.monitor import CommandSource
-from ecu.mpc import MpcReference, QpStatus, bicycle_lateral_model, make_controller
-from ecu.plan import Plan, PlanKind
-from ecu.vehicle_config import load_vehicle
+from ecu.calib.control_config import ControlConfig, load_control_config
+from ecu.calib.loader import ConfigError, from_mapping, load_yaml
+from ecu.calib.vehicle import load_vehicle
+from ecu.control.controller import Controller, VehicleState
+from ecu.control.macadam import MacadamPreviewDriver, preview_gain
+from ecu.control.model import ModelParameters, S, rk4_step, steady_state
+from ecu.control.mpc import MpcReference, QpStatus, bicycle_lateral_model, make_controller
+from ecu.planning.plan import Plan, PlanKind
+from ecu.safety.monitor import CommandSource
 
 ROOT = Path(__file__).resolve().parents[1]
 VEHICLE = load_vehicle(ROOT / "config/vehicles/e_class_sedan.yaml")

@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from ecu.model import (
+from ecu.calib.vehicle import load_vehicle
+from ecu.control.model import (
     ModelParameters,
     S,
     combined_slip_forces,
@@ -19,7 +20,6 @@ from ecu.model import (
     rosenbrock_euler_step,
     steady_state,
 )
-from ecu.vehicle_config import load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
 VEHICLE = load_vehicle(ROOT / "config/vehicles/e_class_sedan.yaml")

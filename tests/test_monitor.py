@@ -11,8 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ecu.control_config import load_control_config
-from ecu.monitor import (
+from ecu.calib.control_config import load_control_config
+from ecu.calib.vehicle import load_vehicle
+from ecu.safety.monitor import (
     CLIPPING_FLAGS,
     CommandSource,
     FallbackController,
@@ -21,7 +22,6 @@ from ecu.monitor import (
     LocalPath,
     OutputMonitor,
 )
-from ecu.vehicle_config import load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
 VEHICLE = load_vehicle(ROOT / "config/vehicles/e_class_sedan.yaml")
@@ -194,8 +194,8 @@ def test_pure_pursuit_steers_towards_the_path() -> None:
 def test_configuration_keeps_mpc_bounds_inside_monitor_limits(tmp_path) -> None:
     import yaml
 
-    from ecu.config import ConfigError
-    from ecu.control_config import load_control_config as load
+    from ecu.calib.control_config import load_control_config as load
+    from ecu.calib.loader import ConfigError
 
     data = yaml.safe_load((ROOT / "config/ecu/control.yaml").read_text())
     data["bounds"]["wheel_torque_max_nm"] = 2000.0  # beyond the monitor's 1600 N m

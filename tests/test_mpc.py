@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from ecu.control_config import load_control_config
-from ecu.model import ModelParameters, S, steady_state
-from ecu.mpc import (
+from ecu.calib.control_config import load_control_config
+from ecu.calib.vehicle import load_vehicle
+from ecu.control.model import ModelParameters, S, steady_state
+from ecu.control.mpc import (
     CondensedMpcQp,
     Linear2DofMpc,
     LtvMpc,
@@ -20,7 +21,6 @@ from ecu.mpc import (
     QpStatus,
     make_controller,
 )
-from ecu.vehicle_config import load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
 VEHICLE = load_vehicle(ROOT / "config/vehicles/e_class_sedan.yaml")
@@ -220,7 +220,7 @@ def test_shorter_control_horizon_holds_inputs() -> None:
 
 def test_ltv_prediction_matches_nonlinear_rollout() -> None:
     """The linear prediction of the solved inputs is close to the nonlinear model rollout."""
-    from ecu.model import rosenbrock_euler_step
+    from ecu.control.model import rosenbrock_euler_step
 
     mpc = LtvMpc(CONFIG, P)
     x, w = cruise()

@@ -44,7 +44,7 @@ def test_persistent_bus_shared_by_two_attached_processes(bus_name, tmp_path):
     rx = textwrap.dedent(
         f"""
         import json, pathlib
-        from dbc.bus import open_bus
+        from dbc.bus.spec import open_bus
         b = open_bus("udp_multicast")
         pathlib.Path({str(ready)!r}).touch()
         m = b.recv(10.0)
@@ -55,7 +55,7 @@ def test_persistent_bus_shared_by_two_attached_processes(bus_name, tmp_path):
     tx = textwrap.dedent(
         """
         import can
-        from dbc.bus import open_bus
+        from dbc.bus.spec import open_bus
         b = open_bus("udp_multicast")
         b.send(can.Message(arbitration_id=0x321, data=b"hi", is_extended_id=False))
         b.shutdown()

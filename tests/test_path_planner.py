@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from ecu.path_planner import PathPlanner, RoadObstacle, cell_curvature, path_geometry
-from ecu.planning_config import load_planning_config
-from ecu.road import Road, load_road
+from ecu.calib.planning_config import load_planning_config
+from ecu.calib.road import Road, load_road
+from ecu.planning.path import PathPlanner, RoadObstacle, cell_curvature, path_geometry
 
 ROOT = Path(__file__).resolve().parents[1]
 CFG = load_planning_config(ROOT / "config/ecu/planning.yaml").path
@@ -348,7 +348,7 @@ def test_soft_corridor_is_exact_when_feasible_and_hard_bounds_are_physical():
 
 
 def test_hard_margins_must_not_exceed_the_corridor_margins(tmp_path):
-    from ecu.config import ConfigError
+    from ecu.calib.loader import ConfigError
 
     text = (ROOT / "config/ecu/planning.yaml").read_text()
     bad = tmp_path / "planning.yaml"

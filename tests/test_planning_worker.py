@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ecu.lane_change import plan_lane_change
-from ecu.plan import Plan, PlanKind
-from ecu.planning import (
+from ecu.planning.lane_change import plan_lane_change
+from ecu.planning.plan import Plan, PlanKind
+from ecu.planning.planner import (
     ExternalSpeedProfile,
     Planner,
     PlannerSetup,

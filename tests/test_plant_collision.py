@@ -12,7 +12,7 @@ import can
 import pytest
 
 from dbc.codec import CanDatabase
-from ecu.road import Road
+from ecu.calib.road import Road
 from plant_sim.node import STEP_MS, PlantNode
 from plant_sim.plant_config import load_plant
 from plant_sim.scenario import HostInit, LaneChange, SpeedPhase, TrafficSpec, Trigger

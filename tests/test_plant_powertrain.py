@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from ecu.road import Road
+from ecu.calib.road import Road
 from plant_sim.plant_config import load_plant
 from plant_sim.powertrain import AutomaticPowertrain, interp1
 from plant_sim.scenario import HostInit

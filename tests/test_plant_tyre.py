@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ecu.config import ConfigError, from_mapping
+from ecu.calib.loader import ConfigError, from_mapping
 from plant_sim.plant_config import PlantParams, TyreParams, load_plant
 from plant_sim.tyre import MagicFormulaTyre, forces_grid
 

@@ -1,5 +1,5 @@
 """Open-loop validation of the two-track vehicle (plant_sim/vehicle.py) against textbook
-physics with the Table A1/A2 parameters, and against the ECU's 5-DOF model (ecu/model.py).
+physics with the Table A1/A2 parameters, and against the ECU's 5-DOF model (ecu/control/model.py).
 
 Figures (printed with -s): steady-state yaw-rate gain and understeer gradient vs linear
 two-track/bicycle theory, step-steer response time and overshoot at 20 m/s, coast-down
@@ -134,7 +134,7 @@ def test_small_inputs_agree_with_the_ecu_5dof_model():
     """Small steering step at 20 m/s: the plant and the ECU's 5-DOF model (eqs. 35-45,
     Table A1 tyres, neutral steer) agree within 8 % in steady yaw rate and lateral
     acceleration; the gap is the plant's understeer (K_us) and its +-3 % stiffness split."""
-    model = pytest.importorskip("ecu.model")
+    model = pytest.importorskip("ecu.control.model")
     p = model.ModelParameters.from_vehicle(VEHICLE)
     u0, delta, t_step, T = 20.0, 0.01, 0.2, 3.0
     x, w = model.steady_state(u0, p)

@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ecu.config import ConfigError
-from ecu.road import Road
+from ecu.calib.loader import ConfigError
+from ecu.calib.road import Road
 from plant_sim.plant_config import load_plant
 from plant_sim.scenario import HostInit, RadarOptions, TrafficSpec, load_scenario
 from plant_sim.sensors import RadarTracker, radar_detections

@@ -9,15 +9,15 @@ import math
 import can
 import pytest
 
-from dbc.bus import BusSpecError, parse_bus_spec
+from dbc.bus.spec import BusSpecError, parse_bus_spec
 from dbc.cli_util import number_option_error
 from dbc.codec import CanDatabase, FramePacker
-from ecu.config import ConfigError, field_bounds
-from ecu.ecu_config import DrivingParams
-from ecu.plausibility import InputPlausibility, PlausibilityParams, PoseCheck, projection
-from ecu.road import load_road
-from ecu.rx import RxLayer
-from ecu.supervision import FaultCode, MessageMonitor, SupervisionParams, Supervisor
+from ecu.calib.ecu_config import DrivingParams
+from ecu.calib.loader import ConfigError, field_bounds
+from ecu.calib.road import load_road
+from ecu.io.rx import RxLayer
+from ecu.safety.plausibility import InputPlausibility, PlausibilityParams, PoseCheck, projection
+from ecu.safety.supervision import FaultCode, MessageMonitor, SupervisionParams, Supervisor
 from plant_sim.scenario import check_against_map, load_scenario
 from tests.conftest import REPO
 

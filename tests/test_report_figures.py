@@ -16,7 +16,7 @@ pytest.importorskip("matplotlib")
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
-from ecu.road import load_road  # noqa: E402
+from ecu.calib.road import load_road  # noqa: E402
 from hil_tests import report  # noqa: E402
 from hil_tests.checks import CheckResult  # noqa: E402
 from hil_tests.fmt import (  # noqa: E402

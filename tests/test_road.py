@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import fresnel
 
-from ecu.config import ConfigError
-from ecu.road import Road, load_road
+from ecu.calib.loader import ConfigError
+from ecu.calib.road import Road, load_road
 
 MAPS = sorted((Path(__file__).resolve().parents[1] / "config" / "maps").glob("*.yaml"))
 MAP_IDS = [p.stem for p in MAPS]

@@ -12,9 +12,9 @@ import scipy.sparse.linalg as spla
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ecu.planning_config import load_planning_config
-from ecu.speed_planner import SpeedPlanner
-from ecu.spline import second_derivative_system
+from ecu.calib.planning_config import load_planning_config
+from ecu.planning.speed import SpeedPlanner
+from ecu.planning.spline import second_derivative_system
 
 ROOT = Path(__file__).resolve().parents[1]
 CFG = load_planning_config(ROOT / "config/ecu/planning.yaml").speed

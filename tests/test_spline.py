@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.interpolate import CubicSpline
 
-from ecu.spline import (
+from ecu.planning.spline import (
     derivative_systems,
     natural_spline_matrices,
     second_derivative_bands,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from ecu.supervision import (
+from ecu.safety.supervision import (
     ControllerState,
     EventType,
     FaultCode,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from ecu.tactical import (
+from ecu.tactical.state_machine import (
     HostState,
     LaneInfo,
     RoadObject,

@@ -7,7 +7,7 @@ Scenario (map ``config/maps/t1_cubic.yaml``): cubic-centreline road, host at sta
 centre of the right lane (L = -2 m), a static obstacle 100 m ahead in the same lane, the goal
 200 m ahead in the same lane. Methods: the product's path QP (:func:`plan_path_qp`), the
 elastic band (ref. 41), the harmonic potential (ref. 50) and the RRT (ref. 51) of
-:mod:`ecu.baselines`. Every method must keep the vehicle inside the path QP's corridor.
+:mod:`tools.baselines`. Every method must keep the vehicle inside the path QP's corridor.
 
 Timing: wall time (``time.perf_counter``) of one complete planning call, from the scenario to
 the final path, including the hazard map / potential construction of the potential methods and,
@@ -17,7 +17,7 @@ garbage collector is collected before and disabled during each timed call (as ``
 does); the methods take turns within each run so that machine load affects all alike. The RRT
 uses seed ``base_seed + run``.
 
-Curvature: every path is resampled the same way (:func:`ecu.baselines.curvature_profile`, an
+Curvature: every path is resampled the same way (:func:`tools.baselines.curvature_profile`, an
 interpolating spline through the method's final points in world coordinates, uniform ≤ 0.5 m),
 κ from the spline, dκ/ds by central differences.
 
@@ -45,7 +45,12 @@ from typing import Any, TypeVar
 import numpy as np
 import yaml
 
-from ecu.baselines import (
+from ecu.calib.loader import from_mapping, load_yaml, rng
+from ecu.calib.planning_config import load_planning_config
+from ecu.calib.road import load_road
+from ecu.calib.vehicle import load_vehicle
+from ecu.planning.path import PathPlanner, RoadObstacle
+from tools.baselines import (
     ElasticBandConfig,
     ElasticBandPlanner,
     HarmonicPotentialConfig,
@@ -58,14 +63,9 @@ from ecu.baselines import (
     evaluate_path,
     plan_path_qp,
 )
-from ecu.baselines.common import FreeSpace, rasterise
-from ecu.baselines.elastic_band import build_hazard_map
-from ecu.baselines.harmonic_potential import solve_field
-from ecu.config import from_mapping, load_yaml, rng
-from ecu.path_planner import PathPlanner, RoadObstacle
-from ecu.planning_config import load_planning_config
-from ecu.road import load_road
-from ecu.vehicle_config import load_vehicle
+from tools.baselines.common import FreeSpace, rasterise
+from tools.baselines.elastic_band import build_hazard_map
+from tools.baselines.harmonic_potential import solve_field
 
 ROOT = Path(__file__).resolve().parents[1]
 T = TypeVar("T")
@@ -503,7 +503,7 @@ def _road_lines(sc: PlanningScenario, s: np.ndarray) -> list[tuple[np.ndarray, n
 
 
 def _obstacle_polygons(sc: PlanningScenario) -> list[np.ndarray]:
-    from ecu.baselines.common import footprint_corners
+    from tools.baselines.common import footprint_corners
 
     road = sc.road
     polys = []
@@ -875,16 +875,16 @@ def build_markdown(
     lines += [
         "## Methods and parameters",
         "",
-        "- Path QP: the product's `ecu.path_planner.PathPlanner` with `config/ecu/planning.yaml` "
+        "- Path QP: the product's `ecu.planning.path.PathPlanner` with `config/ecu/planning.yaml` "
         f"(n = {sc.path_config.n_intervals} intervals over the {sc.length_m:g} m to the goal), "
         "start pinned with the road's heading, goal pinned through the last bounds. Timed cold: "
         "a new planner and OSQP setup in every call; the reused-workspace row is the ECU's "
         "steady state (OSQP matrices updated in place, warm-started from the previous, here "
         "identical, solution).",
-        f"- Elastic band (`ecu/baselines/elastic_band.py`): {_params(cfg.elastic_band)}.",
-        f"- Harmonic potential (`ecu/baselines/harmonic_potential.py`): "
+        f"- Elastic band (`tools/baselines/elastic_band.py`): {_params(cfg.elastic_band)}.",
+        f"- Harmonic potential (`tools/baselines/harmonic_potential.py`): "
         f"{_params(cfg.harmonic_potential)}.",
-        f"- RRT (`ecu/baselines/rrt.py`): {_params(cfg.rrt)}; seeds {cfg.base_seed}.."
+        f"- RRT (`tools/baselines/rrt.py`): {_params(cfg.rrt)}; seeds {cfg.base_seed}.."
         f"{cfg.base_seed + runs - 1}.",
         "",
         "The three references are not at hand: the baselines are the textbook methods with the "

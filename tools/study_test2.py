@@ -39,10 +39,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ecu.planning import Planner
-from ecu.planning_config import load_planning_config
-from ecu.road import ReferencePath, Road, load_road
-from ecu.vehicle_config import load_vehicle
+from ecu.calib.planning_config import load_planning_config
+from ecu.calib.road import ReferencePath, Road, load_road
+from ecu.calib.vehicle import load_vehicle
+from ecu.planning.planner import Planner
 from hil_tests.kpi import RunLog, course_kpis, read_run_log
 from hil_tests.runner import scenario_path
 from plant_sim.scenario import load_scenario
@@ -485,7 +485,7 @@ def main(argv: list[str] | None = None) -> int:
         "gate_corridor_half_width_m": corridor,
     }
     cl = claims(metrics, path_stats)
-    from ecu.control_config import load_control_config
+    from ecu.calib.control_config import load_control_config
 
     mac = load_control_config(ROOT / "config/ecu/control.yaml").macadam_preview
     meta = {

@@ -1,4 +1,4 @@
-# Control-layer calibration (schema: ecu/control_config.py, loaded by load_control_config).
+# Control-layer calibration (schema: ecu/calib/control_config.py, loaded by load_control_config).
 # Vehicle parameters (mass, tyres, engine map, brake split) come from the shared vehicle file
 # config/vehicles/*.yaml, never from here. SI units unless a key says otherwise.
 
@@ -47,7 +47,7 @@ linear_mpc_2dof:
   accel_max_mps2: 2.0
 
 # Comparison driver model of §5.2: MacAdam's optimal preview control (refs. 6, 7), single-point
-# preview on the linear 2-DOF model, transport delay + first-order lag (ecu/macadam.py).
+# preview on the linear 2-DOF model, transport delay + first-order lag (ecu/control/macadam.py).
 macadam_preview:
   preview_time_s: 1.0             # T (<= prediction_horizon x sample_time_s: the reference)
   preview_points: 1               # single-point preview

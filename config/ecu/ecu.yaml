@@ -1,6 +1,6 @@
-# ECU process calibration (schema: ecu/ecu_config.py). SI units.
-control_config: control.yaml      # LTV-MPC, ACC MPC, monitor, actuation (ecu/control_config.py)
-planning_config: planning.yaml    # path/speed planning, lane change (ecu/planning_config.py)
+# ECU process calibration (schema: ecu/calib/ecu_config.py). SI units.
+control_config: control.yaml      # LTV-MPC, ACC MPC, monitor, actuation (ecu/calib/control_config.py)
+planning_config: planning.yaml    # path/speed planning, lane change (ecu/calib/planning_config.py)
 
 loop:
   cycle_time_s: 0.02              # paper Ts
@@ -41,7 +41,7 @@ supervision:
     RADAR_Header: degrade
     RADAR_Object: degrade
 
-plausibility:                     # E2E-valid, in-range frames that cannot be true (ecu/plausibility.py):
+plausibility:                     # E2E-valid, in-range frames that cannot be true (ecu/safety/plausibility.py):
                                   # rejected like a corrupted frame, fault LOC_IMPLAUSIBLE
   station_margin_m: 100.0         # a LOC_Pose is on the map up to 100 m beyond either end...
   lateral_margin_m: 10.0          # ...and 10 m beyond the outer road edges
@@ -50,7 +50,7 @@ plausibility:                     # E2E-valid, in-range frames that cannot be tr
   position_tolerance_m: 5.0
   batch_s: 0.04                   # frames drained in one cycle share its time stamp
 
-tactical:                         # paper sec. 4.1-4.2 (ecu/tactical.py)
+tactical:                         # paper sec. 4.1-4.2 (ecu/tactical/state_machine.py)
   free_headway_s: 5.0             # lane keeping beyond this headway
   lane_change_headway_s: 2.5      # a lane change needs at least this headway
   follow_headway_s: 2.0           # ACC desired time headway tau_d (Table A1)

@@ -1,8 +1,8 @@
-# Planning-layer calibration (paper sec. 2 and 4.2). Schema: ecu/planning_config.py.
+# Planning-layer calibration (paper sec. 2 and 4.2). Schema: ecu/calib/planning_config.py.
 # SI units. Every cost term is a Riemann sum of an integral over the planning window, so the
 # weights do not depend on the number of points or their spacing.
 planning:
-  path:                          # path QP, eqs. 4-19 (ecu/path_planner.py)
+  path:                          # path QP, eqs. 4-19 (ecu/planning/path.py)
     n_intervals: 100             # n: the QP has n + 1 offsets L_0..L_n
     horizon_m: 150.0             # window length ahead of the host (spacing 1.5 m)
     weights:                     # lambda_1..lambda_4 of eq. 19 (+ lambda_5, an extension)
@@ -59,7 +59,7 @@ planning:
       check_dualgap: true        # OSQP's default: the duality gap is part of termination
       polishing: false
 
-  speed:                         # free-driving speed plan, eqs. 20-28 (ecu/speed_planner.py)
+  speed:                         # free-driving speed plan, eqs. 20-28 (ecu/planning/speed.py)
     accel_max_mps2: 1.5          # comfort acceleration (paper Test 3: ax in [-2, 1.5])
     decel_max_mps2: 2.0          # comfort braking
     emergency_decel_mps2: 6.0    # start above the comfort envelope: QP may brake up to this;
@@ -87,14 +87,14 @@ planning:
       check_dualgap: true
       polishing: true
 
-  lane_change:                   # Table 1 profile (ecu/lane_change.py)
+  lane_change:                   # Table 1 profile (ecu/planning/lane_change.py)
     anchor_distance_m: 20.0      # the 20 m of Table 1 at both ends of the ramp
     min_distance_m: 60.0         # D_LC clamps
     max_distance_m: 100.0        # (200 m made the T4 lane change last 10 s at 15 m/s)
     min_duration_s: 3.0          # the ramp lasts at least this long at the host speed
     return_duration_s: 5.0       # D_RB = v_host * this (returning: no TTC to an obstacle ahead)
 
-  scheduling:                    # ecu/planning.py
+  scheduling:                    # ecu/planning/planner.py
     period_s: 0.1                # replanning period (and at once on a tactical event)
     worker: process              # process | thread | inline (see the benchmark for why)
     start_timeout_s: 20.0

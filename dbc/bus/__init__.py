@@ -1,0 +1,1 @@
+"""Buses: bus specs, the private-namespace launcher, the logger."""

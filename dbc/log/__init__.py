@@ -1,0 +1,1 @@
+"""Logs: the canlog tool, reading, decoding, statistics."""

@@ -1,0 +1,1 @@
+"""Control layer: prediction models, LTV-MPC, ACC, actuation (paper sec. 3)."""

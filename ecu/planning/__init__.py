@@ -1,0 +1,1 @@
+"""Planning layer: path QP, speed plan, lane-change references (paper sec. 2)."""

@@ -1,0 +1,1 @@
+"""The ECU process runtime: realtime and lockstep loops, the planner worker, replay."""

@@ -1,0 +1,1 @@
+"""Safety functions: input supervision, plausibility, the output monitor."""

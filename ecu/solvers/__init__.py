@@ -1,0 +1,1 @@
+"""QP solver infrastructure shared by planning and control (OSQP)."""

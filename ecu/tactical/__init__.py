@@ -1,0 +1,1 @@
+"""Tactical layer: the driving-mode state machine (paper sec. 4.1-4.2)."""
