@@ -4,7 +4,7 @@ Records every ACC QP of the ECU on a recorded input stream (default: the replay 
 paper Test 4), with the warm start the ECU gave it, then re-solves each one offline with OSQP
 capped at several iteration budgets (same settings, same warm start) and compares the first
 command ``a_0`` with the exact solution (Clarabel, interior point). This is the measurement
-behind ``acc.osqp.max_iter`` / ``accept_max_iter_residual`` in ``config/ecu/control.yaml``.
+behind ``acc.osqp.max_iter`` / ``accept_max_iter_residual`` in ``ecu/calib/data/ecu/control.yaml``.
 
     python benchmarks/bench_acc_budget.py [--budgets 50 100 150 200 4000]
 """

@@ -113,9 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--warmup", type=int, default=20, help="cycles excluded from the stats")
     args = ap.parse_args(argv)
 
-    vehicle = load_vehicle(ROOT / "config/vehicles/e_class_sedan.yaml")
+    vehicle = load_vehicle(ROOT / "ecu/calib/data/vehicles/e_class_sedan.yaml")
     config = dataclasses.replace(
-        load_control_config(ROOT / "config/ecu/control.yaml"), controller=args.controller
+        load_control_config(ROOT / "ecu/calib/data/ecu/control.yaml"), controller=args.controller
     )
     timer = Timer()
     # thin timing wrappers around what the controller calls

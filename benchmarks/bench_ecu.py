@@ -108,7 +108,7 @@ def run_detailed(log: Path, meta: dict, max_seconds: float | None = None) -> dic
     try:
         app = _TimedApp(
             load_ecu_config(REPO / opt.config) if opt.config else load_ecu_config(),
-            load_vehicle(REPO / "config/vehicles/e_class_sedan.yaml"),
+            load_vehicle(REPO / "ecu/calib/data/vehicles/e_class_sedan.yaml"),
             load_road(REPO / opt.map),
             bus,
             lockstep=True,

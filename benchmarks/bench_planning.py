@@ -28,9 +28,9 @@ from ecu.planning.planner import PlannerSetup, PlannerWorker, PlanningRequest
 from ecu.planning.speed import SpeedPlanner
 
 ROOT = Path(__file__).resolve().parents[1]
-MAPS = ROOT / "config" / "maps"
-PLANNING = ROOT / "config" / "ecu" / "planning.yaml"
-VEHICLE = ROOT / "config" / "vehicles" / "e_class_sedan.yaml"
+MAPS = ROOT / "ecu" / "calib" / "data" / "maps"
+PLANNING = ROOT / "ecu" / "calib" / "data" / "ecu" / "planning.yaml"
+VEHICLE = ROOT / "ecu" / "calib" / "data" / "vehicles" / "e_class_sedan.yaml"
 
 
 def stats(samples_s: list[float], scale: float = 1e3) -> dict[str, float]:

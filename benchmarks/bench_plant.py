@@ -26,8 +26,8 @@ from plant_sim.sim import ActuatorCommands, Simulation
 
 REPO = Path(__file__).resolve().parents[1]
 
-VEHICLE_FILE = REPO / "config" / "vehicles" / "e_class_sedan.yaml"
-MAP_FILE = REPO / "config" / "maps" / "t5_curved.yaml"
+VEHICLE_FILE = REPO / "ecu" / "calib" / "data" / "vehicles" / "e_class_sedan.yaml"
+MAP_FILE = REPO / "ecu" / "calib" / "data" / "maps" / "t5_curved.yaml"
 
 
 def build() -> Simulation:

@@ -47,12 +47,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--bus", default=DEFAULT_BUS_SPEC, help="bus spec (default: %(default)s)")
     p.add_argument(
-        "--vehicle", type=Path, default=REPO / "config/vehicles/e_class_sedan.yaml",
+        "--vehicle", type=Path, default=REPO / "ecu/calib/data/vehicles/e_class_sedan.yaml",
         help="vehicle calibration (default: %(default)s)",
     )  # fmt: skip
     p.add_argument("--map", type=Path, required=True, help="road map YAML")
     p.add_argument(
-        "--config", type=Path, default=None, help="ECU calibration (config/ecu/ecu.yaml)"
+        "--config", type=Path, default=None, help="ECU calibration (ecu/calib/data/ecu/ecu.yaml)"
     )
     p.add_argument("--lockstep", action="store_true", help="one cycle per SIM_Sync frame")
     p.add_argument("--max-speed", type=float, default=None, help="maximum speed [m/s]")

@@ -241,7 +241,7 @@ class EcuSection:
     overtaking: bool = True
     """False: the tactical layer never changes lanes (pure following / ACC scenarios)."""
     config: str | None = None
-    """An ECU calibration file other than config/ecu/ecu.yaml (relative to the scenario)."""
+    """An ECU calibration file other than ecu/calib/data/ecu/ecu.yaml (relative to the scenario)."""
 
     def cli_args(self, source_dir: Path) -> list[str]:
         """The ``ecu`` options that run the ECU as this section says (``--map`` aside); the

@@ -9,8 +9,8 @@ runner (``ecu``, ``checks``) are kept as parsed mappings.
 Example::
 
     name: t4_overtake_straight
-    map: ../../config/maps/t4_straight.yaml
-    vehicle: ../../config/vehicles/e_class_sedan.yaml
+    map: ../../ecu/calib/data/maps/t4_straight.yaml
+    vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
     duration_s: 30
     host: {station_m: 10, lane: 0, speed_mps: 20}
     traffic:

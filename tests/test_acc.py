@@ -14,8 +14,8 @@ from ecu.control.acc import AccMpc
 from ecu.control.mpc import QpStatus
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIG = load_control_config(ROOT / "config/ecu/control.yaml").acc
-LENGTH = load_vehicle(ROOT / "config/vehicles/e_class_sedan.yaml").chassis.length_m
+CONFIG = load_control_config(ROOT / "ecu/calib/data/ecu/control.yaml").acc
+LENGTH = load_vehicle(ROOT / "ecu/calib/data/vehicles/e_class_sedan.yaml").chassis.length_m
 TOL = 1e-3  # OSQP tolerance on the accelerations
 
 

@@ -16,7 +16,7 @@ from ecu.calib.vehicle import load_vehicle
 from ecu.control.actuation import RPM_PER_RADPS, Actuation, ActuationFlag, ThrottleMap
 
 ROOT = Path(__file__).resolve().parents[1]
-VEHICLE = load_vehicle(ROOT / "config/vehicles/e_class_sedan.yaml")
+VEHICLE = load_vehicle(ROOT / "ecu/calib/data/vehicles/e_class_sedan.yaml")
 PT = VEHICLE.powertrain
 MAP = ThrottleMap(PT.engine.map)
 ACT = Actuation(VEHICLE, ActuationConfig())

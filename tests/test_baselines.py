@@ -34,9 +34,9 @@ from tools.baselines.elastic_band import build_hazard_map
 from tools.baselines.harmonic_potential import solve_field
 
 ROOT = Path(__file__).resolve().parents[1]
-PATH_CFG = load_planning_config(ROOT / "config/ecu/planning.yaml").path
-VEHICLE = load_vehicle(ROOT / "config/vehicles/e_class_sedan.yaml")
-T1_ROAD = load_road(ROOT / "config/maps/t1_cubic.yaml")
+PATH_CFG = load_planning_config(ROOT / "ecu/calib/data/ecu/planning.yaml").path
+VEHICLE = load_vehicle(ROOT / "ecu/calib/data/vehicles/e_class_sedan.yaml")
+T1_ROAD = load_road(ROOT / "ecu/calib/data/maps/t1_cubic.yaml")
 STRAIGHT = Road.from_segments([{"type": "straight", "length_m": 250.0}], lane_width_m=3.75)
 
 

@@ -15,7 +15,7 @@ from ecu.calib.loader import ConfigError, from_mapping, load_yaml, rng
 from ecu.calib.vehicle import load_vehicle
 from tests.conftest import REPO
 
-VEHICLE = REPO / "config" / "vehicles" / "e_class_sedan.yaml"
+VEHICLE = REPO / "ecu" / "calib" / "data" / "vehicles" / "e_class_sedan.yaml"
 
 
 @dataclass(frozen=True)

@@ -23,8 +23,8 @@ from ecu.planning.plan import Plan, PlanKind
 from ecu.safety.monitor import CommandSource
 
 ROOT = Path(__file__).resolve().parents[1]
-VEHICLE = load_vehicle(ROOT / "config/vehicles/e_class_sedan.yaml")
-CONFIG = load_control_config(ROOT / "config/ecu/control.yaml")
+VEHICLE = load_vehicle(ROOT / "ecu/calib/data/vehicles/e_class_sedan.yaml")
+CONFIG = load_control_config(ROOT / "ecu/calib/data/ecu/control.yaml")
 TS = CONFIG.sample_time_s
 
 

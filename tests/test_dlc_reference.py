@@ -19,8 +19,8 @@ from ecu.planning.planner import Planner, PlanningRequest
 from hil_tests.kpi import RunLog, Series, course_kpis
 
 ROOT = Path(__file__).resolve().parents[1]
-MAP = ROOT / "config/maps/t2_straight.yaml"
-VEHICLE = load_vehicle(ROOT / "config/vehicles/e_class_sedan.yaml")
+MAP = ROOT / "ecu/calib/data/maps/t2_straight.yaml"
+VEHICLE = load_vehicle(ROOT / "ecu/calib/data/vehicles/e_class_sedan.yaml")
 B = VEHICLE.chassis.width_m
 ROAD = load_road(MAP)
 COURSE = ROAD.reference_path(B)
@@ -98,7 +98,7 @@ def test_bad_yaml_errors_name_the_field(tmp_path, edit, field, message) -> None:
 
 @pytest.fixture(scope="module")
 def planner() -> Planner:
-    return Planner(ROAD, load_planning_config(ROOT / "config/ecu/planning.yaml"), VEHICLE)
+    return Planner(ROAD, load_planning_config(ROOT / "ecu/calib/data/ecu/planning.yaml"), VEHICLE)
 
 
 def test_course_path_is_smooth_and_inside_the_gates(planner: Planner) -> None:

@@ -26,8 +26,8 @@ from ecu.safety.supervision import ControllerState, FaultCode
 from tests.conftest import REPO, FakeClock
 
 DB = CanDatabase()
-VEHICLE = load_vehicle(REPO / "config/vehicles/e_class_sedan.yaml")
-ROAD = load_road(REPO / "config/maps/t4_straight.yaml")
+VEHICLE = load_vehicle(REPO / "ecu/calib/data/vehicles/e_class_sedan.yaml")
+ROAD = load_road(REPO / "ecu/calib/data/maps/t4_straight.yaml")
 
 
 class VehicleNode:
@@ -363,7 +363,7 @@ def test_latency_compensation_starts_the_mpc_from_the_predicted_state():
     from ecu.control.model import S, steady_state
     from ecu.planning.plan import Plan, PlanKind
 
-    ctrl = Controller(load_control_config(REPO / "config/ecu/control.yaml"), VEHICLE)
+    ctrl = Controller(load_control_config(REPO / "ecu/calib/data/ecu/control.yaml"), VEHICLE)
     x, _ = steady_state(20.0, ctrl.params)
     st = VehicleState(
         x_m=0.0, y_m=0.0, yaw_rad=0.0, speed_long_mps=20.0, speed_lat_mps=0.0,

@@ -53,8 +53,10 @@ pytestmark = pytest.mark.filterwarnings(
     "ignore:overflow encountered:RuntimeWarning"
 )
 DB = CanDatabase()
-VEHICLE = load_vehicle(REPO / "config/vehicles/e_class_sedan.yaml")
-ROAD = load_road(REPO / "config/maps/t4_straight.yaml")  # x along the road, y = 0 its centre
+VEHICLE = load_vehicle(REPO / "ecu/calib/data/vehicles/e_class_sedan.yaml")
+ROAD = load_road(
+    REPO / "ecu/calib/data/maps/t4_straight.yaml"
+)  # x along the road, y = 0 its centre
 CONFIG = load_ecu_config()
 FAST = replace(
     CONFIG,

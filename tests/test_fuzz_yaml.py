@@ -68,8 +68,8 @@ class Target:
 
 
 def _targets() -> list[Target]:
-    vehicle = REPO / "config/vehicles/e_class_sedan.yaml"
-    ecu_dir = REPO / "config/ecu"
+    vehicle = REPO / "ecu/calib/data/vehicles/e_class_sedan.yaml"
+    ecu_dir = REPO / "ecu/calib/data/ecu"
     out = [
         Target("vehicle", load_vehicle, vehicle.read_text()),
         Target("plant", load_plant, vehicle.read_text()),
@@ -77,7 +77,7 @@ def _targets() -> list[Target]:
         Target("control", load_control_config, (ecu_dir / "control.yaml").read_text()),
         Target("planning", load_planning_config, (ecu_dir / "planning.yaml").read_text()),
     ]
-    for p in sorted((REPO / "config/maps").glob("*.yaml")):
+    for p in sorted((REPO / "ecu/calib/data/maps").glob("*.yaml")):
         out.append(Target(f"map/{p.stem}", load_road, p.read_text()))
     for p in sorted((REPO / "hil_tests/scenarios").glob("*.yaml")):
         out.append(Target(f"scenario/{p.stem}", load_scenario, _scenario_text(p)))

@@ -19,10 +19,10 @@ import pytest
 
 from tests.conftest import REPO, run, script
 
-T4_MAP = REPO / "config/maps/t4_straight.yaml"
+T4_MAP = REPO / "ecu/calib/data/maps/t4_straight.yaml"
 T4 = "t4_overtake_straight"
 T4_FILE = REPO / "hil_tests/scenarios/t4_overtake_straight.yaml"
-VEHICLE = REPO / "config/vehicles/e_class_sedan.yaml"
+VEHICLE = REPO / "ecu/calib/data/vehicles/e_class_sedan.yaml"
 REFERENCE_LOG = REPO / "hil_tests/reference/t4_overtake_straight.log.gz"
 
 

@@ -20,7 +20,7 @@ from ecu.planning.lane_change import (
 from ecu.planning.path import PathPlanner, RoadObstacle
 
 ROOT = Path(__file__).resolve().parents[1]
-PCFG = load_planning_config(ROOT / "config/ecu/planning.yaml")
+PCFG = load_planning_config(ROOT / "ecu/calib/data/ecu/planning.yaml")
 LC = PCFG.lane_change
 
 
@@ -44,7 +44,7 @@ def test_distance_clamps():
 
 
 def test_anchor_points_and_reference():
-    lanes = load_road(ROOT / "config/maps/t4_straight.yaml").lanes
+    lanes = load_road(ROOT / "ecu/calib/data/maps/t4_straight.yaml").lanes
     p = plan_lane_change(
         lanes,
         host_station_m=10.0,
@@ -87,7 +87,7 @@ def test_config_validation():
 def _plan_through(
     map_name: str, s0: float, host_L: float, target_lane: int, speed: float, obstacles=()
 ):
-    road = load_road(ROOT / "config/maps" / f"{map_name}.yaml")
+    road = load_road(ROOT / "ecu/calib/data/maps" / f"{map_name}.yaml")
     pp = PathPlanner(road, PCFG.path, vehicle_width_m=1.85, vehicle_length_m=5.0)
     prof = plan_lane_change(
         road.lanes,

@@ -22,9 +22,9 @@ from ecu.planning.plan import Plan, PlanKind
 from ecu.safety.monitor import CommandSource
 
 ROOT = Path(__file__).resolve().parents[1]
-VEHICLE = load_vehicle(ROOT / "config/vehicles/e_class_sedan.yaml")
+VEHICLE = load_vehicle(ROOT / "ecu/calib/data/vehicles/e_class_sedan.yaml")
 CONFIG = dataclasses.replace(
-    load_control_config(ROOT / "config/ecu/control.yaml"), controller="macadam_preview"
+    load_control_config(ROOT / "ecu/calib/data/ecu/control.yaml"), controller="macadam_preview"
 )
 P = ModelParameters.from_vehicle(VEHICLE)
 NP = CONFIG.prediction_horizon
@@ -117,7 +117,7 @@ def test_bad_input_is_reported_not_raised() -> None:
 
 
 def test_preview_beyond_the_reference_horizon_is_a_config_error() -> None:
-    data = load_yaml(ROOT / "config/ecu/control.yaml")
+    data = load_yaml(ROOT / "ecu/calib/data/ecu/control.yaml")
     data["macadam_preview"]["preview_time_s"] = 1.5  # Np * Ts = 1.0 s
     with pytest.raises(ConfigError, match=r"macadam_preview\.preview_time_s"):
         from_mapping(ControlConfig, data, "")

@@ -22,7 +22,7 @@ from ecu.control.model import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-VEHICLE = load_vehicle(ROOT / "config/vehicles/e_class_sedan.yaml")
+VEHICLE = load_vehicle(ROOT / "ecu/calib/data/vehicles/e_class_sedan.yaml")
 P = ModelParameters.from_vehicle(VEHICLE)
 P_PAPER = ModelParameters.from_vehicle(VEHICLE, include_driving_resistance=False)
 RW = P.wheel_radius_m

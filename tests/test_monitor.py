@@ -24,8 +24,8 @@ from ecu.safety.monitor import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-VEHICLE = load_vehicle(ROOT / "config/vehicles/e_class_sedan.yaml")
-CONFIG = load_control_config(ROOT / "config/ecu/control.yaml")
+VEHICLE = load_vehicle(ROOT / "ecu/calib/data/vehicles/e_class_sedan.yaml")
+CONFIG = load_control_config(ROOT / "ecu/calib/data/ecu/control.yaml")
 LIM = CONFIG.monitor
 TS = CONFIG.sample_time_s
 NC = CONFIG.control_horizon
@@ -197,7 +197,7 @@ def test_configuration_keeps_mpc_bounds_inside_monitor_limits(tmp_path) -> None:
     from ecu.calib.control_config import load_control_config as load
     from ecu.calib.loader import ConfigError
 
-    data = yaml.safe_load((ROOT / "config/ecu/control.yaml").read_text())
+    data = yaml.safe_load((ROOT / "ecu/calib/data/ecu/control.yaml").read_text())
     data["bounds"]["wheel_torque_max_nm"] = 2000.0  # beyond the monitor's 1600 N m
     bad = tmp_path / "control.yaml"
     bad.write_text(yaml.safe_dump(data))

@@ -23,8 +23,8 @@ from ecu.control.mpc import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-VEHICLE = load_vehicle(ROOT / "config/vehicles/e_class_sedan.yaml")
-CONFIG = load_control_config(ROOT / "config/ecu/control.yaml")
+VEHICLE = load_vehicle(ROOT / "ecu/calib/data/vehicles/e_class_sedan.yaml")
+CONFIG = load_control_config(ROOT / "ecu/calib/data/ecu/control.yaml")
 P = ModelParameters.from_vehicle(VEHICLE)
 NP = CONFIG.prediction_horizon
 CONTROLLERS = ["ltv_mpc", "linear_mpc_2dof"]

@@ -15,14 +15,14 @@ from ecu.calib.road import Road, load_road
 from ecu.planning.path import PathPlanner, RoadObstacle, cell_curvature, path_geometry
 
 ROOT = Path(__file__).resolve().parents[1]
-CFG = load_planning_config(ROOT / "config/ecu/planning.yaml").path
+CFG = load_planning_config(ROOT / "ecu/calib/data/ecu/planning.yaml").path
 WIDTH, LENGTH = 1.85, 5.0
 
 
 def planner(map_name: str, **overrides) -> PathPlanner:
     cfg = dataclasses.replace(CFG, **overrides) if overrides else CFG
     return PathPlanner(
-        load_road(ROOT / "config/maps" / f"{map_name}.yaml"),
+        load_road(ROOT / "ecu/calib/data/maps" / f"{map_name}.yaml"),
         cfg,
         vehicle_width_m=WIDTH,
         vehicle_length_m=LENGTH,
@@ -350,7 +350,7 @@ def test_soft_corridor_is_exact_when_feasible_and_hard_bounds_are_physical():
 def test_hard_margins_must_not_exceed_the_corridor_margins(tmp_path):
     from ecu.calib.loader import ConfigError
 
-    text = (ROOT / "config/ecu/planning.yaml").read_text()
+    text = (ROOT / "ecu/calib/data/ecu/planning.yaml").read_text()
     bad = tmp_path / "planning.yaml"
     bad.write_text(text.replace("hard_obstacle_margin_m: 0.1", "hard_obstacle_margin_m: 0.9"))
     with pytest.raises(ConfigError, match="path.hard_obstacle_margin_m"):

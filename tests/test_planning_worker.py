@@ -25,9 +25,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def setup_for(map_name: str = "t3_bend90") -> PlannerSetup:
     return PlannerSetup.from_files(
-        ROOT / "config/maps" / f"{map_name}.yaml",
-        ROOT / "config/ecu/planning.yaml",
-        ROOT / "config/vehicles/e_class_sedan.yaml",
+        ROOT / "ecu/calib/data/maps" / f"{map_name}.yaml",
+        ROOT / "ecu/calib/data/ecu/planning.yaml",
+        ROOT / "ecu/calib/data/vehicles/e_class_sedan.yaml",
     )
 
 

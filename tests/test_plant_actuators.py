@@ -16,7 +16,14 @@ from plant_sim.scenario import HostInit
 from plant_sim.sim import ActuatorCommands, Simulation
 from plant_sim.steering import ElectricPowerSteering
 
-VEHICLE_FILE = Path(__file__).resolve().parents[1] / "config" / "vehicles" / "e_class_sedan.yaml"
+VEHICLE_FILE = (
+    Path(__file__).resolve().parents[1]
+    / "ecu"
+    / "calib"
+    / "data"
+    / "vehicles"
+    / "e_class_sedan.yaml"
+)
 VEHICLE, PLANT = load_plant(VEHICLE_FILE)
 DT = PLANT.step_s
 ROAD = Road.from_segments([{"type": "straight", "length_m": 3000.0}])

@@ -20,7 +20,7 @@ from plant_sim.sim import POST_CRASH_S, ActuatorCommands, Simulation
 from plant_sim.world import box_contact, box_corners
 
 REPO = Path(__file__).resolve().parents[1]
-VEHICLE_FILE = REPO / "config" / "vehicles" / "e_class_sedan.yaml"
+VEHICLE_FILE = REPO / "ecu" / "calib" / "data" / "vehicles" / "e_class_sedan.yaml"
 VEHICLE, PLANT = load_plant(VEHICLE_FILE)
 DT = PLANT.step_s
 STRAIGHT = Road.from_segments([{"type": "straight", "length_m": 2000.0}])
@@ -261,7 +261,7 @@ def test_node_ends_the_run_after_a_collision_with_scenario_end(tmp_path):
     sc = tmp_path / "crash.yaml"
     sc.write_text(
         f"""name: crash
-map: {REPO / "config" / "maps" / "t4_straight.yaml"}
+map: {REPO / "ecu" / "calib" / "data" / "maps" / "t4_straight.yaml"}
 vehicle: {VEHICLE_FILE}
 duration_s: 10
 host: {{station_m: 10.0, lane: 0, speed_mps: 15.0}}

@@ -21,7 +21,14 @@ from plant_sim.scenario import (
 )
 from plant_sim.sim import ActuatorCommands, Simulation
 
-VEHICLE_FILE = Path(__file__).resolve().parents[1] / "config" / "vehicles" / "e_class_sedan.yaml"
+VEHICLE_FILE = (
+    Path(__file__).resolve().parents[1]
+    / "ecu"
+    / "calib"
+    / "data"
+    / "vehicles"
+    / "e_class_sedan.yaml"
+)
 VEHICLE, PLANT = load_plant(VEHICLE_FILE)
 DT = PLANT.step_s
 ROAD = Road.from_segments(

@@ -16,7 +16,14 @@ from ecu.calib.loader import ConfigError, from_mapping
 from plant_sim.plant_config import PlantParams, TyreParams, load_plant
 from plant_sim.tyre import MagicFormulaTyre, forces_grid
 
-VEHICLE_FILE = Path(__file__).resolve().parents[1] / "config" / "vehicles" / "e_class_sedan.yaml"
+VEHICLE_FILE = (
+    Path(__file__).resolve().parents[1]
+    / "ecu"
+    / "calib"
+    / "data"
+    / "vehicles"
+    / "e_class_sedan.yaml"
+)
 VEHICLE, PLANT = load_plant(VEHICLE_FILE)
 TYRE_F = MagicFormulaTyre(PLANT.tyres.front)
 TYRE_R = MagicFormulaTyre(PLANT.tyres.rear)

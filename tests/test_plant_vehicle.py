@@ -17,7 +17,14 @@ import pytest
 from plant_sim.plant_config import load_plant
 from plant_sim.vehicle import TwoTrackVehicle
 
-VEHICLE_FILE = Path(__file__).resolve().parents[1] / "config" / "vehicles" / "e_class_sedan.yaml"
+VEHICLE_FILE = (
+    Path(__file__).resolve().parents[1]
+    / "ecu"
+    / "calib"
+    / "data"
+    / "vehicles"
+    / "e_class_sedan.yaml"
+)
 VEHICLE, PLANT = load_plant(VEHICLE_FILE)
 DT = PLANT.step_s
 NO_BRAKE = [0.0, 0.0, 0.0, 0.0]

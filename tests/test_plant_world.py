@@ -21,7 +21,7 @@ from plant_sim.traffic import TrafficPose, TrafficVehicle, quintic_blend
 from plant_sim.world import box_corners, boxes_overlap
 
 REPO = Path(__file__).resolve().parents[1]
-VEHICLE_FILE = REPO / "config" / "vehicles" / "e_class_sedan.yaml"
+VEHICLE_FILE = REPO / "ecu" / "calib" / "data" / "vehicles" / "e_class_sedan.yaml"
 VEHICLE, PLANT = load_plant(VEHICLE_FILE)
 DT = PLANT.step_s
 STRAIGHT = Road.from_segments([{"type": "straight", "length_m": 2000.0}])
@@ -159,7 +159,10 @@ checks: {no_collision: true}
 def _write_scenario(tmp_path: Path, text: str) -> Path:
     (tmp_path / "maps").mkdir()
     (tmp_path / "vehicles").mkdir()
-    shutil.copy(REPO / "config" / "maps" / "t4_straight.yaml", tmp_path / "maps" / "straight.yaml")
+    shutil.copy(
+        REPO / "ecu" / "calib" / "data" / "maps" / "t4_straight.yaml",
+        tmp_path / "maps" / "straight.yaml",
+    )
     shutil.copy(VEHICLE_FILE, tmp_path / "vehicles" / "car.yaml")
     p = tmp_path / "sub" / "scenario.yaml"
     p.parent.mkdir()

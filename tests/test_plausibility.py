@@ -21,8 +21,8 @@ from ecu.safety.supervision import FaultCode, MessageMonitor, SupervisionParams,
 from plant_sim.scenario import check_against_map, load_scenario
 from tests.conftest import REPO
 
-T4 = load_road(REPO / "config/maps/t4_straight.yaml")  # 600 m straight along x, 2 lanes
-BEND = load_road(REPO / "config/maps/t3_bend90.yaml")
+T4 = load_road(REPO / "ecu/calib/data/maps/t4_straight.yaml")  # 600 m straight along x, 2 lanes
+BEND = load_road(REPO / "ecu/calib/data/maps/t3_bend90.yaml")
 
 
 # ------------------------------------------------------------------------------ road
@@ -202,8 +202,8 @@ def test_good_multicast_specs_parse(spec):
 def _scenario(tmp_path, body: str):
     path = tmp_path / "sc.yaml"
     path.write_text(
-        f"name: sc\nmap: {REPO / 'config/maps/t4_straight.yaml'}\n"
-        f"vehicle: {REPO / 'config/vehicles/e_class_sedan.yaml'}\nduration_s: 5\n{body}"
+        f"name: sc\nmap: {REPO / 'ecu/calib/data/maps/t4_straight.yaml'}\n"
+        f"vehicle: {REPO / 'ecu/calib/data/vehicles/e_class_sedan.yaml'}\nduration_s: 5\n{body}"
     )
     return path, load_scenario(path)
 

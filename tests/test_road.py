@@ -14,7 +14,9 @@ from scipy.special import fresnel
 from ecu.calib.loader import ConfigError
 from ecu.calib.road import Road, load_road
 
-MAPS = sorted((Path(__file__).resolve().parents[1] / "config" / "maps").glob("*.yaml"))
+MAPS = sorted(
+    (Path(__file__).resolve().parents[1] / "ecu" / "calib" / "data" / "maps").glob("*.yaml")
+)
 MAP_IDS = [p.stem for p in MAPS]
 
 

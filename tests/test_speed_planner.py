@@ -17,7 +17,7 @@ from ecu.planning.speed import SpeedPlanner
 from ecu.planning.spline import second_derivative_system
 
 ROOT = Path(__file__).resolve().parents[1]
-CFG = load_planning_config(ROOT / "config/ecu/planning.yaml").speed
+CFG = load_planning_config(ROOT / "ecu/calib/data/ecu/planning.yaml").speed
 G = 9.8
 TOL = 1e-6
 

@@ -3,7 +3,8 @@
     python -m tools.study_test1 --out docs/studies/test1 [--runs 50] [--config FILE]
                                 [--no-sensitivity]
 
-Scenario (map ``config/maps/t1_cubic.yaml``): cubic-centreline road, host at station 0 in the
+Scenario (map ``ecu/calib/data/maps/t1_cubic.yaml``): cubic-centreline road, host at station 0 in
+the
 centre of the right lane (L = -2 m), a static obstacle 100 m ahead in the same lane, the goal
 200 m ahead in the same lane. Methods: the product's path QP (:func:`plan_path_qp`), the
 elastic band (ref. 41), the harmonic potential (ref. 50) and the RRT (ref. 51) of
@@ -122,9 +123,9 @@ class SensitivitySpec:
 class Test1StudyConfig:
     """Scenario and method parameters of the study (paths relative to the repository)."""
 
-    map_file: str = "config/maps/t1_cubic.yaml"
-    planning_file: str = "config/ecu/planning.yaml"
-    vehicle_file: str = "config/vehicles/e_class_sedan.yaml"
+    map_file: str = "ecu/calib/data/maps/t1_cubic.yaml"
+    planning_file: str = "ecu/calib/data/ecu/planning.yaml"
+    vehicle_file: str = "ecu/calib/data/vehicles/e_class_sedan.yaml"
     start_station_m: float = 0.0
     start_offset_m: float = -2.0
     goal_station_m: float = 200.0
@@ -875,7 +876,8 @@ def build_markdown(
     lines += [
         "## Methods and parameters",
         "",
-        "- Path QP: the product's `ecu.planning.path.PathPlanner` with `config/ecu/planning.yaml` "
+        "- Path QP: the product's `ecu.planning.path.PathPlanner` with "
+        "`ecu/calib/data/ecu/planning.yaml` "
         f"(n = {sc.path_config.n_intervals} intervals over the {sc.length_m:g} m to the goal), "
         "start pinned with the road's heading, goal pinned through the last bounds. Timed cold: "
         "a new planner and OSQP setup in every call; the reused-workspace row is the ECU's "

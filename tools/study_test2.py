@@ -11,7 +11,8 @@ as separate processes, every frame in a candump log), then builds everything fro
 - ``t2_dlc_macadam_preview``: MacAdam's optimal preview driver model, no path planning;
 - ``t2_dlc_ltv_mpc_planning``: LTV-MPC with path planning.
 
-The course (``config/maps/t2_straight.yaml``, ``reference_path``) and the vehicle width b give
+The course (``ecu/calib/data/maps/t2_straight.yaml``, ``reference_path``) and the vehicle width b
+give
 the gates; the *original profile* is piecewise linear through the gate centres. Every
 controller's lateral error is measured against that original profile (the same yardstick for
 all, whatever path it was given), over the samples with the CoG inside the course; cone gates
@@ -390,7 +391,7 @@ too); do not edit by hand. Each controller ran as the ECU over the bus against t
 (`hil run <scenario>`, lockstep, logs in `{meta["runs_dir"]}`); every number and curve here
 comes from those candump logs.
 
-Set-up: map `config/maps/t2_straight.yaml` (straight road, two 3.75 m lanes, μ = 0.9), ISO
+Set-up: map `ecu/calib/data/maps/t2_straight.yaml` (straight road, two 3.75 m lanes, μ = 0.9), ISO
 3888-1 course from s = {meta["course_m"][0]:.0f} m: gate 1 (15 m, 1.1 b + 0.25), transition
 30 m, gate 3 (25 m, 1.2 b + 0.25) offset 3.5 m to the left (gate centres), transition 25 m,
 gate 5 (15 m, 1.3 b + 0.25); b = {meta["vehicle_width_m"]:.2f} m from the vehicle file. The
@@ -401,7 +402,7 @@ half the vehicle width and a {meta["gate_margin_m"]:.2f} m margin, eq. 19). Scen
 lateral acceleration limit 8 m/s² (no speed reduction for the course: the paper's constant
 20 m/s), output-monitor lateral jerk envelope 100 m/s³ (the ISO 11270 lane-keeping default,
 5 m/s³, clips every controller's steering in a severe lane change; the actuator rate limit of
-750 °/s stays). Controllers: `config/ecu/control.yaml` (the two MPCs share their weights;
+750 °/s stays). Controllers: `ecu/calib/data/ecu/control.yaml` (the two MPCs share their weights;
 MacAdam: preview {meta["macadam"]["preview_time_s"]} s, single point, delay
 {meta["macadam"]["transport_delay_s"]} s, lag {meta["macadam"]["lag_time_constant_s"]} s).
 
@@ -466,7 +467,7 @@ def main(argv: list[str] | None = None) -> int:
     runs = {v.scenario: read_run_log(args.runs_dir / v.scenario / "candump.log") for v in VARIANTS}
     metrics = {k: metrics_of(runs[k], road, course, reports[k], veh) for k in runs}
     series = {k: series_of(runs[k], course) for k in runs}
-    planner = Planner(road, load_planning_config(ROOT / "config/ecu/planning.yaml"), veh)
+    planner = Planner(road, load_planning_config(ROOT / "ecu/calib/data/ecu/planning.yaml"), veh)
     opt = planner.course_path()  # the same cached path the ECU's planner follows
     s = opt.stations_m
     corridor = [
@@ -487,7 +488,7 @@ def main(argv: list[str] | None = None) -> int:
     cl = claims(metrics, path_stats)
     from ecu.calib.control_config import load_control_config
 
-    mac = load_control_config(ROOT / "config/ecu/control.yaml").macadam_preview
+    mac = load_control_config(ROOT / "ecu/calib/data/ecu/control.yaml").macadam_preview
     meta = {
         "runs_dir": os.path.relpath(args.runs_dir, ROOT),
         "course_m": [course.start_station_m, course.end_station_m],

@@ -1,4 +1,4 @@
-"""Schema of the control-layer calibration (``config/ecu/control.yaml``).
+"""Schema of the control-layer calibration (``ecu/calib/data/ecu/control.yaml``).
 
 Loaded through the shared validating loader of :mod:`ecu.calib.loader`. Vehicle parameters (mass,
 tyres, engine map, ...) are NOT here: they come from the shared vehicle file
@@ -269,5 +269,5 @@ class ControlConfig:
 
 
 def load_control_config(path: str | Path) -> ControlConfig:
-    """Load and validate ``config/ecu/control.yaml``."""
+    """Load and validate ``ecu/calib/data/ecu/control.yaml``."""
     return load_dataclass(ControlConfig, path)

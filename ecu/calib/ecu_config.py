@@ -1,4 +1,4 @@
-"""Schema of the ECU process calibration (``config/ecu/ecu.yaml``): loop, supervision, input
+"""Schema of the ECU process calibration (``ecu/calib/data/ecu/ecu.yaml``): loop, supervision, input
 plausibility, tactical thresholds, safe-stop and degraded-mode behaviour, and the files of the
 control and planning calibrations."""
 
@@ -97,7 +97,7 @@ class EcuConfig:
         return Path(self.source_dir) / name
 
 
-DEFAULT_ECU_CONFIG = Path(__file__).resolve().parents[2] / "config" / "ecu" / "ecu.yaml"
+DEFAULT_ECU_CONFIG = Path(__file__).resolve().parent / "data" / "ecu" / "ecu.yaml"
 
 
 def load_ecu_config(path: str | Path = DEFAULT_ECU_CONFIG) -> EcuConfig:

@@ -1,4 +1,4 @@
-"""Schema of the planning-layer calibration (``config/ecu/planning.yaml``).
+"""Schema of the planning-layer calibration (``ecu/calib/data/ecu/planning.yaml``).
 
 Loaded through the shared mechanism of :mod:`ecu.calib.loader` (frozen dataclasses, ranges in the
 field metadata, errors naming the file and the dotted field). Units are SI; the meaning of
@@ -175,5 +175,5 @@ class PlanningConfig:
 
 
 def load_planning_config(path: str | Path) -> PlanningConfig:
-    """Load and validate ``config/ecu/planning.yaml`` (top-level key ``planning``)."""
+    """Load and validate ``ecu/calib/data/ecu/planning.yaml`` (top-level key ``planning``)."""
     return load_dataclass(PlanningConfig, path, key="planning")

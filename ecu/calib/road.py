@@ -1,6 +1,6 @@
 """The digital road map shared by the ECU and the plant simulator (paper eqs. 1-3).
 
-A map file (``config/maps/*.yaml``, schema :class:`MapSpec`) gives a start pose, a chain of
+A map file (``ecu/calib/data/maps/*.yaml``, schema :class:`MapSpec`) gives a start pose, a chain of
 segments and the lane layout. Segment types:
 
 - ``straight``: ``length_m``;

@@ -1,4 +1,4 @@
-"""Schema of the shared vehicle calibration file (``config/vehicles/*.yaml``).
+"""Schema of the shared vehicle calibration file (``ecu/calib/data/vehicles/*.yaml``).
 
 The ECU (prediction model, throttle map of eq. 53) and the plant simulator read the same file,
 as a real calibration is shared between a controller and its test bench. The plant-only

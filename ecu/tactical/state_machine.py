@@ -6,7 +6,7 @@ speed and the radar objects converted to road coordinates; outputs are the mode,
 lane, the lead vehicle and the desired time headway handed to the ACC, and whether the planner
 must replan at once (a tactical event).
 
-Criteria (thresholds in ``config/ecu/ecu.yaml``, section ``tactical``):
+Criteria (thresholds in ``ecu/calib/data/ecu/ecu.yaml``, section ``tactical``):
 
 * time headway ``h = gap / v_host``, gap bumper to bumper along the road;
 * LANE_KEEP when no object is in the host lane within radar range or ``h > free_headway_s``

@@ -2,8 +2,8 @@
 # off, so the host must follow and stop behind it (ISO 15622 style).
 name: acc_lead_brakes_to_stop
 description: ACC following a lead that brakes at 3 m/s^2 to standstill
-map: ../../config/maps/t4_straight.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t4_straight.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 25
 host: {station_m: 10.0, lane: 0, speed_mps: 20.0}
 traffic:

@@ -2,8 +2,8 @@
 # friction circle with mu from the map (v_max = sqrt(mu g / |K|), DESIGN.md on eq. 22).
 name: bend_low_mu
 description: lane keeping through a bend on mu = 0.5
-map: ../../config/maps/bend_low_mu.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/bend_low_mu.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 26
 host: {station_m: 5.0, lane: 0, speed_mps: 20.0}
 ecu:

@@ -1,8 +1,8 @@
 # Lane keeping on a long road of clothoids and arcs (R 60-400 m) at up to 25 m/s, ay <= 0.4 g.
 name: clothoid_road
 description: lane keeping on a 1.8 km road of clothoids and arcs
-map: ../../config/maps/clothoid_loop.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/clothoid_loop.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 70
 host: {station_m: 5.0, lane: 0, speed_mps: 20.0}
 ecu:

@@ -2,8 +2,8 @@
 # (following) without collision.
 name: cut_in
 description: a slower vehicle cuts in from the left lane close ahead
-map: ../../config/maps/t4_straight.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t4_straight.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 18
 host: {station_m: 10.0, lane: 0, speed_mps: 22.0}
 traffic:

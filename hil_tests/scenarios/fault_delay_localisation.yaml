@@ -1,8 +1,8 @@
 # Fault injection (docs/faults.md): LOC_Pose and LOC_Motion delayed by 150 ms from 5 s to 7 s (longer than their 100 ms timeout at the onset)
 name: fault_delay_localisation
 description: LOC_Pose and LOC_Motion delayed by 150 ms from 5 s to 7 s (longer than their 100 ms timeout at the onset)
-map: ../../config/maps/t4_straight.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t4_straight.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 12
 host: {station_m: 10.0, lane: 0, speed_mps: 20.0}
 ecu:

@@ -1,8 +1,8 @@
 # Fault: the brake system's wheel-speed frames are duplicated (repeated alive counter).
 name: fault_duplicate_wheel_speeds
 description: ESP_WheelSpeeds sent twice from 5 s (repeated E2E counter)
-map: ../../config/maps/t4_straight.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t4_straight.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 12
 host: {station_m: 10.0, lane: 0, speed_mps: 20.0}
 ecu:

@@ -3,8 +3,8 @@
 # 0.5 s later: it must engage from the measured steering angle, not from zero.
 name: fault_ecu_kill_restart
 description: the ECU is killed (kill -9) in a bend at 4 s and a new one started 0.5 s later
-map: ../../config/maps/t3_bend90.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t3_bend90.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 12
 host: {station_m: 70.0, lane: 0, speed_mps: 10.0}
 ecu:

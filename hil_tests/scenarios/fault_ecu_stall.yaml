@@ -1,8 +1,8 @@
 # Fault injection (docs/faults.md): the ECU process is stopped (SIGSTOP) at 4 s for 300 ms, then continued
 name: fault_ecu_stall
 description: the ECU process is stopped (SIGSTOP) at 4 s for 300 ms, then continued
-map: ../../config/maps/t4_straight.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t4_straight.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 10
 host: {station_m: 10.0, lane: 0, speed_mps: 20.0}
 ecu:

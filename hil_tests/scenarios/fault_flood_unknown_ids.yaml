@@ -1,8 +1,8 @@
 # Fault injection (docs/faults.md): a second node floods the bus with unknown IDs (0x600 up) at its free capacity from 4 s to 8 s
 name: fault_flood_unknown_ids
 description: a second node floods the bus with unknown IDs (0x600 up) at its free capacity from 4 s to 8 s
-map: ../../config/maps/t4_straight.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t4_straight.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 10
 host: {station_m: 10.0, lane: 0, speed_mps: 20.0}
 ecu:

@@ -3,8 +3,8 @@
 # and stop behind them, never steer into the gap.
 name: fault_infeasible_qp
 description: both lanes closed by two stopped cars 80 m ahead (no feasible path around them)
-map: ../../config/maps/t4_straight.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t4_straight.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 16
 host: {station_m: 10.0, lane: 0, speed_mps: 15.0}
 traffic:

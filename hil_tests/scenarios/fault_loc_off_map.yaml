@@ -1,8 +1,8 @@
 # Fault injection (docs/faults.md, issue #23): LOC_Pose.PosX sent as 8000 m (far beyond the 600 m map, inside the DBC range) with a valid CRC and counter from 5 s
 name: fault_loc_off_map
 description: LOC_Pose.PosX sent as 8000 m (off the map, in the DBC range) with a valid CRC and counter from 5 s
-map: ../../config/maps/t4_straight.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t4_straight.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 12
 host: {station_m: 10.0, lane: 0, speed_mps: 20.0}
 ecu:

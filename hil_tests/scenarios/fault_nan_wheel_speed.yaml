@@ -1,8 +1,8 @@
 # Fault injection (docs/faults.md): WheelSpeedFL sent as all ones (the NaN / not-available pattern, beyond its DBC range) with a valid CRC from 5 s
 name: fault_nan_wheel_speed
 description: WheelSpeedFL sent as all ones (the NaN / not-available pattern, beyond its DBC range) with a valid CRC from 5 s
-map: ../../config/maps/t4_straight.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t4_straight.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 12
 host: {station_m: 10.0, lane: 0, speed_mps: 20.0}
 ecu:

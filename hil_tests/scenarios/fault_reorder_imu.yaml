@@ -1,8 +1,8 @@
 # Fault injection (docs/faults.md): consecutive IMU_Data frames swapped from 5 s (alive counters out of order)
 name: fault_reorder_imu
 description: consecutive IMU_Data frames swapped from 5 s (alive counters out of order)
-map: ../../config/maps/t4_straight.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t4_straight.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 12
 host: {station_m: 10.0, lane: 0, speed_mps: 20.0}
 ecu:

@@ -1,8 +1,8 @@
 # Fault injection (docs/faults.md): the radar falls silent from 5 s (RADAR_Header and RADAR_Object)
 name: fault_silence_radar
 description: the radar falls silent from 5 s (RADAR_Header and RADAR_Object)
-map: ../../config/maps/t4_straight.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t4_straight.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 12
 host: {station_m: 10.0, lane: 0, speed_mps: 20.0}
 ecu:

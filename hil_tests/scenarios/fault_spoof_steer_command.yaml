@@ -3,8 +3,8 @@
 # transmitting does. The ECU must notice frames with its ID that it did not send and disable.
 name: fault_spoof_steer_command
 description: a second node sends the ECU's own steering-command ID from 5 s
-map: ../../config/maps/t4_straight.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t4_straight.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 10
 host: {station_m: 10.0, lane: 0, speed_mps: 20.0}
 ecu:

@@ -1,8 +1,8 @@
 # Fault injection (docs/faults.md): ESP_Brake frames cut to 6 bytes (wrong DLC) from 5 s to 7 s
 name: fault_wrong_dlc_brake
 description: ESP_Brake frames cut to 6 bytes (wrong DLC) from 5 s to 7 s
-map: ../../config/maps/t4_straight.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t4_straight.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 12
 host: {station_m: 10.0, lane: 0, speed_mps: 20.0}
 ecu:

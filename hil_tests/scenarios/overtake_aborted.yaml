@@ -2,8 +2,8 @@
 # fills the lane: the lane change is aborted and the host returns behind the slow car.
 name: overtake_aborted
 description: overtaking aborted because the adjacent lane fills up
-map: ../../config/maps/t4_straight.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t4_straight.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 18
 host: {station_m: 10.0, lane: 0, speed_mps: 16.0}
 traffic:

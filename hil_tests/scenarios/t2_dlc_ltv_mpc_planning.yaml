@@ -2,8 +2,8 @@
 # controller: LTV-MPC (5-DOF) with path planning.
 name: t2_dlc_ltv_mpc_planning
 description: double lane change at 20 m/s, LTV-MPC (5-DOF) with path planning (paper Test 2)
-map: ../../config/maps/t2_straight.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t2_straight.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 14
 host: {station_m: 10.0, lane: 0, speed_mps: 20.0}
 ecu:

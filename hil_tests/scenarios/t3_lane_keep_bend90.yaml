@@ -3,8 +3,8 @@
 # Paper: ~13 m/s in the bend, ay max 0.49 g, yaw rate max ~18 deg/s, ax in [-2, 1.5] m/s^2.
 name: t3_lane_keep_bend90
 description: lane keeping through a 90 deg bend, R = 50 m (paper Test 3)
-map: ../../config/maps/t3_bend90.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t3_bend90.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 13.5
 host: {station_m: 5.0, lane: 0, speed_mps: 20.0}
 ecu:

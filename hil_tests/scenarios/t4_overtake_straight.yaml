@@ -4,8 +4,8 @@
 # ax in [-2.9, 1.0] m/s^2, compute < 10 ms per cycle.
 name: t4_overtake_straight
 description: overtaking on a 450 m straight (paper Test 4)
-map: ../../config/maps/t4_straight.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t4_straight.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 24
 host: {station_m: 10.0, lane: 0, speed_mps: 20.0}
 traffic:

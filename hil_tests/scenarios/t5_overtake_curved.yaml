@@ -3,8 +3,8 @@
 # ay 0.20 g, ax in [-2.9, 1.2] m/s^2, compute < 25 ms per cycle.
 name: t5_overtake_curved
 description: overtaking on a 550 m curved road (paper Test 5)
-map: ../../config/maps/t5_curved.yaml
-vehicle: ../../config/vehicles/e_class_sedan.yaml
+map: ../../ecu/calib/data/maps/t5_curved.yaml
+vehicle: ../../ecu/calib/data/vehicles/e_class_sedan.yaml
 duration_s: 30
 host: {station_m: 10.0, lane: 0, speed_mps: 20.0}
 traffic:

@@ -1,8 +1,8 @@
 # Effective parameters of this study run (python -m tools.study_test1 --config <this>)
 study_test1:
-  map_file: config/maps/t1_cubic.yaml
-  planning_file: config/ecu/planning.yaml
-  vehicle_file: config/vehicles/e_class_sedan.yaml
+  map_file: ecu/calib/data/maps/t1_cubic.yaml
+  planning_file: ecu/calib/data/ecu/planning.yaml
+  vehicle_file: ecu/calib/data/vehicles/e_class_sedan.yaml
   start_station_m: 0.0
   start_offset_m: -2.0
   goal_station_m: 200.0

@@ -1,6 +1,6 @@
 # Control-layer calibration (schema: ecu/calib/control_config.py, loaded by load_control_config).
 # Vehicle parameters (mass, tyres, engine map, brake split) come from the shared vehicle file
-# config/vehicles/*.yaml, never from here. SI units unless a key says otherwise.
+# ecu/calib/data/vehicles/*.yaml, never from here. SI units unless a key says otherwise.
 
 # Which trajectory controller runs: ltv_mpc (paper §3, 5-DOF model), or one of the §5.2
 # comparison baselines: linear_mpc_2dof (linear bicycle MPC + separate P speed loop) or
