@@ -2,7 +2,10 @@
 
 ``ecu`` and ``plant-sim`` run on the kernel's vcan0 (the same code as on a Linux host), can-utils
 ``candump -L vcan0`` records the log, and the log is judged by the same KPI code as every other
-run, inside UML by ``hil run`` and again here on the host from the file candump wrote.
+run, inside UML by ``hil run`` and again here on the host from the file candump wrote. The run
+is lockstep, so candump must have recorded exactly the frames of the same run on the embedded
+bus: per message, the same payloads in the same order (a frame lost or duplicated by the
+kernel, the logger or the bus is found here).
 Skipped, with the runner's reason, where user-mode-linux or ptrace is unavailable.
 """
 
@@ -11,6 +14,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from collections import defaultdict
 from pathlib import Path
 
 import pytest
@@ -23,6 +27,18 @@ UML_RUN = REPO / "tools" / "uml" / "uml-run"
 BIN = Path(sys.executable).parent
 
 pytestmark = [pytest.mark.uml, pytest.mark.slow]
+
+
+def payloads_by_id(log: Path) -> dict[str, list[str]]:
+    """Per arbitration id, the payloads of a candump -L log in log order (timestamps and the
+    interface name aside: they differ between the two buses by design)."""
+    out: dict[str, list[str]] = defaultdict(list)
+    for line in log.read_text().splitlines():
+        fields = line.split()
+        if len(fields) == 3 and "#" in fields[2]:
+            can_id, data = fields[2].split("#", 1)
+            out[can_id.upper()].append(data.upper())
+    return dict(out)
 
 
 @pytest.fixture(scope="module")
@@ -67,3 +83,16 @@ def test_t4_over_socketcan_vcan0_recorded_by_candump(uml_available):
     failed = {c["name"] for c in report["checks"] if not c["passed"]}
     assert {c["name"] for c in again["checks"] if not c["passed"]} == failed
     assert again["tactical_sequence"] == report["tactical_sequence"]
+    # every frame: the same lockstep run on the embedded bus, recorded by canlog
+    embedded = REPO / "out" / "pytest-uml-t4-embedded"
+    ref = subprocess.run(
+        [str(BIN / "hil"), "run", "t4_overtake_straight", "--lockstep", "--out", str(embedded),
+         "--no-figures", "--quiet"], capture_output=True, text=True, timeout=900, cwd=REPO,
+    )  # fmt: skip
+    assert "Traceback" not in ref.stdout + ref.stderr, ref.stderr[-3000:]
+    want, got = payloads_by_id(embedded / "candump.log"), payloads_by_id(log)
+    counts = {k: (len(want.get(k, [])), len(got.get(k, []))) for k in sorted({*want, *got})}
+    assert {k: c for k, c in counts.items() if c[0] != c[1]} == {}, "frame counts differ"
+    differ = [k for k in want if want[k] != got[k]]
+    assert differ == [], f"payload sequences differ for ids {differ}"
+    assert sum(c[0] for c in counts.values()) == len(lines)

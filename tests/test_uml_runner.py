@@ -145,6 +145,35 @@ def test_vcan0_exists_inside(uml_ready, short_tmp):
     assert "UP" in res.stdout
 
 
+def readme_examples() -> list[str]:
+    """The runnable ``tools/uml/uml-run`` command lines of tools/uml/README.md's first code
+    block (those with a ``...`` placeholder aside)."""
+    text = (ROOT / "tools" / "uml" / "README.md").read_text()
+    block = text.split("```", 2)[1]
+    return [
+        line.strip()
+        for line in block.splitlines()
+        if line.strip().startswith("tools/uml/uml-run") and "..." not in line
+    ]
+
+
+def test_the_readme_has_runnable_examples():
+    examples = readme_examples()
+    assert len(examples) >= 2, examples
+    assert any("pytest" in e for e in examples), examples
+
+
+@pytest.mark.uml
+@pytest.mark.parametrize("example", readme_examples())
+def test_readme_example_runs(uml_ready, short_tmp, example):
+    # exactly as a user pastes it, from the repository's top directory
+    res = _run(["bash", "-c", example], timeout=300, env=_env_with_tmpdir(short_tmp), cwd=ROOT)
+    assert res.returncode == 0, f"{example}\nstdout:\n{res.stdout}\nstderr:\n{res.stderr}"
+    if "pytest" in example:
+        assert " passed" in res.stdout and "skipped" not in res.stdout, res.stdout
+    assert not _live_uml_processes(str(short_tmp))
+
+
 @pytest.mark.uml
 def test_two_python_can_processes_exchange_200_frames(uml_ready, short_tmp):
     res = uml_run(
