@@ -1,7 +1,7 @@
 """Throughput of ``canlog`` on a synthetic candump log (default 10^6 lines).
 
 The log holds every periodic message of the DBC at its cycle time with 1 ms of send jitter
-(``dbc.log.logtools.synthetic_log``), about 1260 frames per second of bus time. Each case runs the
+(``dbc.log.synth.synthetic_log``), about 1260 frames per second of bus time. Each case runs the
 console script's code in this process (stdout to /dev/null), ``--runs`` times; the report gives
 median / p99 / max wall time and lines per second at the median, as JSON then text on stdout.
 
@@ -25,7 +25,11 @@ import numpy as np
 
 from dbc.codec import CanDatabase
 from dbc.log import canlog
-from dbc.log.logtools import LogReader, synthetic_log
+from dbc.log.reader import LogReader
+from dbc.log.synth import synthetic_log
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_stats import median, percentile  # noqa: E402
 
 CASES: dict[str, list[str]] = {
     "read (LogReader only)": [],
@@ -74,11 +78,11 @@ def main(argv: list[str] | None = None) -> int:
         results = {}
         for name, args in CASES.items():
             times = np.array([run_case(args, path) for _ in range(ns.runs)])
-            med = float(np.median(times))
+            med = median(times)
             results[name] = {
                 "runs": ns.runs,
                 "median_s": med,
-                "p99_s": float(np.percentile(times, 99)),
+                "p99_s": percentile(times, 99),
                 "max_s": float(times.max()),
                 "lines_per_s_at_median": ns.lines / med,
             }

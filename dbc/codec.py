@@ -22,13 +22,15 @@ from collections import Counter
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
+from importlib.resources import files
 from pathlib import Path
+from typing import cast
 
 import can
 import cantools
 from cantools.autosar.end_to_end import compute_profile2_crc
 
-DEFAULT_DBC = Path(__file__).with_name("adas_bus.dbc")
+DEFAULT_DBC = Path(str(files("dbc").joinpath("adas_bus.dbc")))  # package data (wheel)
 
 #: Factor from a DBC unit to its SI unit; units not listed are SI already.
 _SI_FACTOR: dict[str, float] = {
@@ -103,7 +105,10 @@ class CanDatabase:
 
     def __init__(self, path: str | Path = DEFAULT_DBC) -> None:
         self.path = Path(path)
-        self.db = cantools.database.load_file(str(self.path), strict=True)
+        db = cantools.database.load_file(str(self.path), strict=True)
+        if not isinstance(db, cantools.database.can.Database):
+            raise ValueError(f"{self.path}: not a CAN database")
+        self.db: cantools.database.can.Database = db
         self.specs: dict[str, MessageSpec] = {}
         self.by_id: dict[int, MessageSpec] = {}
         for msg in self.db.messages:
@@ -123,6 +128,8 @@ class CanDatabase:
                 if sig.is_multiplexer:
                     mux = sig.name
                 unit = sig.unit or ""
+                if sig.minimum is None or sig.maximum is None:
+                    raise ValueError(f"{self.path}: signal {msg.name}.{sig.name} has no range")
                 signals[sig.name] = SignalSpec(
                     name=sig.name,
                     minimum=float(sig.minimum),
@@ -168,7 +175,8 @@ class CanDatabase:
         """
         spec = self.by_id[frame_id]
         msg = self.db.get_message_by_frame_id(frame_id)
-        raw = msg.decode(bytes(data), decode_choices=choices, scaling=True)
+        # a plain message (no container): numbers, or enum names with ``choices``
+        raw = cast("dict[str, float | str]", msg.decode(bytes(data), choices, True))
         out: dict[str, float | str] = {}
         for k, v in raw.items():
             s = spec.signals[k]
@@ -343,7 +351,8 @@ class FrameParser:
         self._last_counter[fid] = counter
         msg = self.database.db.get_message_by_frame_id(fid)
         try:
-            raw = msg.decode(data, decode_choices=False, scaling=True)
+            # no choices, no container: numbers only
+            raw = cast("dict[str, float]", msg.decode(data, decode_choices=False, scaling=True))
         except Exception:  # noqa: BLE001 - cantools raises several types on bad multiplexers
             self._reject(spec.name, Reject.MALFORMED)
             return None

@@ -64,7 +64,7 @@ def vehicle_node(bus_spec: str, duration_s: float, speed_mps: float = 20.0) -> d
         t_ms = tick * 10
         t = t_ms / 1000.0
         x = speed_mps * t
-        values = {
+        values: dict[str, dict[str, float]] = {
             "ESP_WheelSpeeds": {f"WheelSpeed{w}": wheel_rad_s for w in ("FL", "FR", "RL", "RR")},
             "IMU_Data": {"YawRate": 0.0, "LongAccel": 0.0, "LatAccel": 0.0},
             "EPS_Status": {"EpsActive": 1, "SteerWheelAngle": 0.0},
@@ -84,7 +84,11 @@ def vehicle_node(bus_spec: str, duration_s: float, speed_mps: float = 20.0) -> d
             if spec.name == "RADAR_Object":
                 for slot in range(spec.frames_per_cycle):
                     valid = slot == 0
-                    obj = {"ObjectIndex": slot, "Valid": int(valid), "TrackId": 7 if valid else 0}
+                    obj: dict[str, float] = {
+                        "ObjectIndex": slot,
+                        "Valid": int(valid),
+                        "TrackId": 7 if valid else 0,
+                    }
                     if valid:
                         obj.update({"MeasState": 2, "Range": 30.0, "RelSpeed": -5.0})
                     bus.send(packer.encode(spec.name, obj))
@@ -256,7 +260,7 @@ def run_throughput(bus_spec: str, count: int, rate_hz: float, out: Path) -> dict
 
 
 def run_bus_demo(bus_spec: str, duration_s: float, out: Path) -> int:
-    from dbc.log.canlog import decode_lines
+    from dbc.log.decode import decode_lines
 
     out.mkdir(parents=True, exist_ok=True)
     log = out / "candump.log"

@@ -2,8 +2,8 @@
 
     python -m hil_tests.injector --scenario FILE [--bus SPEC] [--stats-file FILE]
 
-Driven by the scenario's ``faults.injector`` section (:mod:`plant_sim.faults`), on the plant's
-simulated time (the newest ``SIM_Sync`` step it has seen):
+Driven by the scenario's ``faults.injector`` section (:mod:`hil_tests.faults_schema`), on the
+plant's simulated time (the newest ``SIM_Sync`` step it has seen):
 
 * a **flood** sends 8-byte frames with IDs the DBC does not know (``unknown_ids``: 0x600 up) or
   with IDs above every DBC message in priority (``high_priority``: 0x001-0x00F), at
@@ -35,7 +35,7 @@ from dbc.busload import BITRATE_BPS, bus_load, worst_case_frame_bits
 from dbc.cli_util import ignore_late_stop_signals
 from dbc.codec import CanDatabase, FramePacker
 from ecu.calib.loader import ConfigError
-from plant_sim.faults import FloodSpec, InjectorSection
+from hil_tests.faults_schema import FloodSpec, InjectorSection, bench_faults
 from plant_sim.scenario import load_scenario
 
 UNKNOWN_ID_BASE = 0x600
@@ -158,11 +158,12 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     try:
         sc = load_scenario(args.scenario)
+        injector = bench_faults(sc.faults, args.scenario).injector
         bus = open_bus(args.bus)
     except (ConfigError, BusSpecError) as exc:
         print(f"injector: {exc}", file=sys.stderr)
         return 2
-    inj = Injector(sc.faults.injector, bus, CanDatabase())
+    inj = Injector(injector, bus, CanDatabase())
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: inj.stop())
     if args.ready_file is not None:

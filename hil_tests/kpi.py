@@ -27,10 +27,9 @@ from scipy.signal import butter, sosfiltfilt
 
 from dbc.benchclock import BenchClock
 from dbc.codec import CanDatabase, FrameParser
-from dbc.log.logtools import LogLineError, iter_log, open_log
+from dbc.enums import ControllerState, FaultCode, SyncMode, TacticalState
+from dbc.log.reader import LogLineError, iter_log, open_log
 from ecu.calib.road import ReferencePath, Road
-from ecu.safety.supervision import ControllerState, FaultCode
-from ecu.tactical.state_machine import TacticalState
 from hil_tests.platform_monitor import Stall
 
 _SERIES = {
@@ -131,7 +130,7 @@ def read_run_log(path: str | Path, database: CanDatabase | None = None) -> RunLo
             v = checked.values
             if name == "SIM_Sync":
                 if lockstep is None:
-                    lockstep = int(v["Mode"]) == 1
+                    lockstep = int(v["Mode"]) == SyncMode.LOCKSTEP
                     for n, ts, st, vals in before_sync:
                         add(n, st if lockstep else ts, vals)
                     before_sync.clear()
@@ -154,10 +153,10 @@ def read_run_log(path: str | Path, database: CanDatabase | None = None) -> RunLo
         traffic[idx] = Series(t, {"station": cols[:, 0], "offset": cols[:, 1], "speed": cols[:, 2]})
     e2e: Counter[str] = Counter()
     by_msg: Counter[str] = Counter()
-    for (label, reason), n in checker.rejected.items():
+    for (label, reason), count in checker.rejected.items():
         if reason.is_e2e_error:  # the one rule of dbc/codec.py, as canlog e2e counts
-            e2e[str(reason)] += n
-            by_msg[label] += n
+            e2e[str(reason)] += count
+            by_msg[label] += count
     diag = {
         k: Series(np.array([a for a, _ in r]), {"value": np.array([b for _, b in r])})
         for k, r in diag_rows.items()
@@ -1024,9 +1023,10 @@ def compute_kpis(
     out["e2e_errors"] = int(sum(run.e2e.values()))
     out["e2e_errors_by_message"] = run.e2e_by_message
     out["log_line_errors"] = len(run.line_errors)
-    out["deadline_misses"] = int(np.max(ecu["DeadlineMissCount"])) if len(ecu) else 0
+    misses = int(np.max(ecu["DeadlineMissCount"])) if len(ecu) else 0
+    out["deadline_misses"] = misses
     first = None if math.isnan(origin) else origin  # the figures' time origin
-    out.update(deadline_miss_kpis(ecu, platform_stalls, int(out["deadline_misses"]), first))
+    out.update(deadline_miss_kpis(ecu, platform_stalls, misses, first))
     active = (ecu["ControllerState"] > 0) & in_window(ecu.t, window) if len(ecu) else None
     timed = len(ecu) and np.any(ecu["CycleComputeTime"] > 0)  # 0 throughout in lockstep
     none = {"p50": nan, "p99": nan, "max": nan}

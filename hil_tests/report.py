@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dbc.enums import TacticalState
 from ecu.calib.road import load_road
-from ecu.tactical.state_machine import TacticalState
 from hil_tests.fmt import format_value
 from hil_tests.kpi import read_run_log
 from hil_tests.platform_monitor import stalls_of_run

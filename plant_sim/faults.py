@@ -1,6 +1,8 @@
-"""Fault injection of a HIL scenario: the ``faults:`` section and the plant's transmit layer.
+"""Frame faults of a HIL scenario: the ``faults:`` section as the plant reads it, and the
+plant's transmit layer that applies them.
 
-Three groups, each validated at load (errors name the dotted field)::
+The section has three groups; the plant validates ``mode`` and ``frames`` at load (errors name
+the dotted field) and keeps the bench's two, validated by :mod:`hil_tests.faults_schema`::
 
     faults:
       mode: lockstep                  # the run mode the faults need (process faults: realtime)
@@ -14,13 +16,8 @@ Three groups, each validated at load (errors name the dotted field)::
         - {kind: silence, messages: [RADAR_Header, RADAR_Object], from_s: 6.0}
         - {kind: raw_value, messages: [ESP_WheelSpeeds], signal: WheelSpeedFL, raw: all_ones}
         - {kind: raw_value, messages: [EPS_Status], signal: SteerWheelAngle, physical: 600}
-      injector:                       # a separate node on the bus (hil_tests/injector.py)
-        floods: [{kind: unknown_ids, from_s: 4.0, until_s: 8.0, load_fraction: 1.0}]
-        spoof: [{messages: [ADAS_SteerCmd], from_s: 5.0}]
-      process:                        # done by the runner on the ECU process it started
-        - {kind: stall, at_s: 5.0, duration_s: 0.3}       # SIGSTOP, SIGCONT after 0.3 s
-        - {kind: kill_restart, at_s: 5.0, duration_s: 0.5}  # kill -9, restart 0.5 s later
-        - {kind: cpu_load, at_s: 4.0, duration_s: 4.0, processes: 2}
+      injector: {...}                 # the bench's injector node (hil_tests/faults_schema.py)
+      process: [...]                  # the runner's faults on the ECU process (same module)
 
 Times are simulated time of the plant (``SIM_Sync`` steps). Frame faults act on the frames of
 the chosen messages from ``from_s`` until ``until_s`` (open: to the end), on one frame in
@@ -37,7 +34,7 @@ import math
 from collections import Counter, deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import can
 
@@ -47,18 +44,14 @@ FrameFaultKind = Literal[
     "drop", "delay", "duplicate", "reorder", "bit_flip", "wrong_dlc", "silence", "raw_value"
 ]
 PLANT_NODES = ("EPS", "ESP", "PCM", "IMU", "LOC", "RADAR", "SIM")
-ECU_NODE = "ADAS_ECU"
 # the lockstep protocol is bench infrastructure, not a vehicle signal
 NOT_INJECTABLE = ("SIM_Sync",)
 
 __all__ = [
     "FaultsSection",
-    "FloodSpec",
     "FrameFault",
     "FrameFaultLayer",
-    "InjectorSection",
-    "ProcessFault",
-    "SpoofSpec",
+    "check_messages",
     "set_raw_signal",
 ]
 
@@ -70,7 +63,9 @@ def _database():
     return CanDatabase()
 
 
-def _check_messages(names: Sequence[str], senders: Sequence[str], what: str) -> None:
+def check_messages(names: Sequence[str], senders: Sequence[str], what: str) -> None:
+    """Every one of ``names`` is a DBC message sent by one of ``senders`` (``what`` names them
+    in the error) and may be faulted (not the lockstep protocol)."""
     db = _database()
     if not names:
         raise ConfigError("give at least one message", field_path="messages")
@@ -102,7 +97,7 @@ class FrameFault:
     physical: float | None = None
 
     def validate(self) -> None:
-        _check_messages(self.messages, PLANT_NODES, "sent by the plant")
+        check_messages(self.messages, PLANT_NODES, "sent by the plant")
         if self.until_s is not None and self.until_s <= self.from_s:
             raise ConfigError("must be after from_s", field_path="until_s")
         need = {"delay": "delay_s", "wrong_dlc": "dlc"}
@@ -140,85 +135,22 @@ class FrameFault:
 
 
 @dataclass(frozen=True)
-class FloodSpec:
-    """Flood the bus from a second node: IDs the DBC does not know (``unknown_ids``, 0x600 up)
-    or IDs of a higher priority than every DBC message (``high_priority``, 0x001 to 0x00F), at
-    ``load_fraction`` of the bus capacity the DBC's periodic traffic leaves free."""
-
-    kind: Literal["unknown_ids", "high_priority"]
-    from_s: float = field(metadata=rng(ge=0))
-    until_s: float = field(metadata=rng(gt=0))
-    load_fraction: float = field(default=1.0, metadata=rng(gt=0, le=1.0))
-
-    def validate(self) -> None:
-        if self.until_s <= self.from_s:
-            raise ConfigError("must be after from_s", field_path="until_s")
-
-
-@dataclass(frozen=True)
-class SpoofSpec:
-    """A second node sending the ECU's own command IDs (e.g. a stock ECU still transmitting),
-    correctly E2E-protected with its own alive counters, every ``period_s``."""
-
-    messages: list[str]
-    from_s: float = field(metadata=rng(ge=0))
-    until_s: float | None = field(default=None, metadata=rng(gt=0))
-    period_s: float = field(default=0.02, metadata=rng(ge=0.001, le=1.0))
-    values: dict[str, float] = field(default_factory=dict)
-    """Signal values (SI) of the spoofed frames; missing ones are 0 (e.g. enable = 0)."""
-
-    def validate(self) -> None:
-        _check_messages(self.messages, (ECU_NODE,), "sent by the ECU")
-        if self.until_s is not None and self.until_s <= self.from_s:
-            raise ConfigError("must be after from_s", field_path="until_s")
-
-
-@dataclass(frozen=True)
-class InjectorSection:
-    floods: list[FloodSpec] = field(default_factory=list)
-    spoof: list[SpoofSpec] = field(default_factory=list)
-
-    @property
-    def needed(self) -> bool:
-        return bool(self.floods or self.spoof)
-
-
-@dataclass(frozen=True)
-class ProcessFault:
-    """A fault the runner does to the ECU process it started, at simulated time ``at_s``.
-
-    ``stall``: SIGSTOP, SIGCONT ``duration_s`` (wall) later; ``kill_restart``: SIGKILL, a new
-    ECU process ``duration_s`` later; ``cpu_load``: ``processes`` busy loops for ``duration_s``.
-    """
-
-    kind: Literal["stall", "kill_restart", "cpu_load"]
-    at_s: float = field(metadata=rng(ge=0))
-    duration_s: float = field(metadata=rng(ge=0, le=60))
-    processes: int = field(default=2, metadata=rng(ge=1, le=16))
-
-
-@dataclass(frozen=True)
 class FaultsSection:
+    """The scenario's ``faults:`` section as the plant reads it: the run mode and the frame
+    faults it applies itself. The bench's parts (``injector``, ``process``) are kept as parsed
+    here and validated by the bench (:mod:`hil_tests.faults_schema`)."""
+
     mode: Literal["lockstep", "realtime"] | None = None
     """The run mode these faults need; None: either."""
     frames: list[FrameFault] = field(default_factory=list)
-    injector: InjectorSection = field(default_factory=InjectorSection)
-    process: list[ProcessFault] = field(default_factory=list)
-
-    def validate(self) -> None:
-        if self.process and self.mode != "realtime":
-            raise ConfigError(
-                "process faults (stall, kill, CPU load) act on wall-clock time: set mode: realtime",
-                field_path="mode",
-            )
-        if self.injector.floods and self.mode != "realtime":
-            raise ConfigError(
-                "a flood is a rate on the wall clock: set mode: realtime", field_path="mode"
-            )
+    injector: dict[str, Any] = field(default_factory=dict)
+    """The injector node's floods and spoofed commands (:mod:`hil_tests.faults_schema`)."""
+    process: list[dict[str, Any]] = field(default_factory=list)
+    """Faults the runner does to the ECU process (:mod:`hil_tests.faults_schema`)."""
 
     @property
     def any(self) -> bool:
-        return bool(self.frames or self.injector.needed or self.process)
+        return bool(self.frames or any(self.injector.values()) or self.process)
 
 
 # ---------------------------------------------------------------------- payload manipulation

@@ -35,6 +35,7 @@ from typing import Literal
 import can
 
 from dbc.codec import CanDatabase, FramePacker, FrameParser
+from dbc.enums import MeasState, PosQuality, RadarStatus, SyncMode
 from dbc.schedule import TxSchedule
 from plant_sim.faults import FrameFaultLayer
 from plant_sim.sim import ActuatorCommands, Simulation
@@ -291,7 +292,7 @@ class PlantNode:
 
     def _loc_pose(self, step: int) -> list[dict]:
         pose = self.sim.localisation()
-        return [{"PosQuality": 2, "PosX": pose.x_m, "PosY": pose.y_m}]
+        return [{"PosQuality": PosQuality.GOOD, "PosX": pose.x_m, "PosY": pose.y_m}]
 
     def _loc_motion(self, step: int) -> list[dict]:
         pose = self.sim.localisation()
@@ -304,7 +305,9 @@ class PlantNode:
         self._radar_objects = self.sim.radar()[:slots]
         self._scan += 1
         n = len(self._radar_objects)
-        return [{"ObjectCount": n, "RadarStatus": 0, "ScanIndex": (self._scan - 1) % 65536}]
+        return [
+            {"ObjectCount": n, "RadarStatus": RadarStatus.OK, "ScanIndex": (self._scan - 1) % 65536}
+        ]
 
     def _radar_objects_frames(self, step: int) -> list[dict]:
         frames = []
@@ -316,14 +319,14 @@ class PlantNode:
                         "ObjectIndex": slot,
                         "TrackId": o.track_id % 256,
                         "Valid": 1,
-                        "MeasState": 1 if o.new else 2,
+                        "MeasState": MeasState.NEW if o.new else MeasState.TRACKED,
                         "Range": o.range_m,
                         "LateralOffset": o.lateral_offset_m,
                         "RelSpeed": o.rel_speed_mps,
                     }
                 )
             else:
-                frames.append({"ObjectIndex": slot, "Valid": 0, "MeasState": 0})
+                frames.append({"ObjectIndex": slot, "Valid": 0, "MeasState": MeasState.EMPTY})
         return frames
 
     def _truth_pose(self, step: int) -> list[dict]:
@@ -391,7 +394,10 @@ class PlantNode:
                 break
             t_ms = step * STEP_MS
             self._send_due(t_ms, step)
-            self._send("SIM_Sync", {"Mode": 1 if lockstep else 0, "Step": step})
+            self._send(
+                "SIM_Sync",
+                {"Mode": SyncMode.LOCKSTEP if lockstep else SyncMode.REALTIME, "Step": step},
+            )
             if lockstep:
                 timeout = self.start_timeout_s if step == 0 else self.status_timeout_s
                 if not self._wait_status(step, timeout):

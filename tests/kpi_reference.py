@@ -1,7 +1,7 @@
 """A second, independent implementation of the HIL judge's KPIs (issue #15).
 
 Written from ``docs/kpis.md`` alone: it shares no code with ``hil_tests/kpi.py`` and imports
-nothing from ``hil_tests``, ``ecu.calib.road``, ``dbc.log.logtools`` or ``dbc.codec``. It reads the
+nothing from ``hil_tests``, ``ecu.calib.road``, ``dbc.log`` or ``dbc.codec``. It reads the
 candump log with its own line parser, decodes the frames with its own bit extraction from the
 DBC's signal definitions (cantools only loads the DBC), checks AUTOSAR E2E profile 2 itself
 (CRC-8 H2F, poly 0x2F) and builds the road's geometry itself from the map YAML (straights,

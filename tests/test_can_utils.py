@@ -26,7 +26,7 @@ from dbc.benchclock import LOCKSTEP_EPOCH_S
 from dbc.bus.logger import CandumpLogger
 from dbc.codec import CanDatabase, FramePacker
 from dbc.log import canlog
-from dbc.log.logtools import LogReader
+from dbc.log.reader import LogReader
 
 LOG2ASC = shutil.which("log2asc")
 ASC2LOG = shutil.which("asc2log")

@@ -1,5 +1,5 @@
-"""canlog and dbc.log.logtools: reader (can-utils variants, fuzz), stats, E2E scan, plot,
-convert."""
+"""canlog and dbc.log (reader, decode, stats, e2e, series, synth): reader (can-utils variants,
+fuzz), stats, E2E scan, plot, convert."""
 
 from __future__ import annotations
 
@@ -11,7 +11,9 @@ import lzma
 import math
 import os
 import sys
+from collections.abc import Callable
 from datetime import datetime
+from importlib.metadata import EntryPoint, entry_points
 
 import can
 import numpy as np
@@ -20,24 +22,27 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dbc.bus.logger import format_candump_line
-from dbc.busload import bus_load, worst_case_frame_bits
+from dbc.busload import _crc15, bus_load, frame_bits_exact, worst_case_frame_bits
 from dbc.codec import FramePacker, Reject, e2e_crc
-from dbc.log import canlog, logtools
-from dbc.log.logtools import (
-    E2EScanner,
+from dbc.log import canlog
+from dbc.log.decode import decode_frame, decode_lines
+from dbc.log.e2e import UNTRACKED_LABEL, E2EScanner
+from dbc.log.reader import (
     EmptyLogError,
     LogFrame,
     LogLineError,
     LogReader,
-    LogStats,
     NotALogError,
-    SeriesCollector,
-    frame_bits_exact,
+    _parse,
+    _parse_slow,
+    iter_log,
+    open_log,
     parse_line,
-    parse_signal_ref,
-    synthetic_log,
     time_window,
 )
+from dbc.log.series import SeriesCollector, parse_signal_ref
+from dbc.log.stats import LogStats
+from dbc.log.synth import synthetic_log
 from hil_tests.kpi import read_run_log
 from tests.conftest import run, script
 
@@ -52,7 +57,7 @@ def _line(t_us: int, msg: can.Message, iface: str = "vcan0", suffix: str = "") -
 
 def _frames(lines: list[str]) -> list[LogFrame]:
     errors: list[LogLineError] = []
-    out = list(logtools.iter_log(lines, errors))
+    out = list(iter_log(lines, errors))
     assert not errors, errors
     return out
 
@@ -225,8 +230,8 @@ def test_fast_path_agrees_with_the_full_grammar(text):
         except LogLineError as exc:
             return ("error", exc.why)
 
-    slow = outcome(logtools._parse_slow)  # also registers a good interface name
-    assert outcome(logtools._parse) == slow
+    slow = outcome(_parse_slow)  # also registers a good interface name
+    assert outcome(_parse) == slow
 
 
 @given(
@@ -252,7 +257,7 @@ def test_logger_lines_parse_back(ident, extended, remote, data, t_us, suffix):
 @given(st.text(max_size=120))
 def test_str_lines_never_crash(text):
     errors: list[LogLineError] = []
-    frames = list(logtools.iter_log([text], errors))
+    frames = list(iter_log([text], errors))
     assert len(frames) + len(errors) <= 1
     assert all(e.line_no == 1 for e in errors)
 
@@ -315,7 +320,7 @@ class _EndlessLog(io.RawIOBase):
         return True
 
     def readinto(self, b) -> int:
-        lines = []
+        lines: list[bytes] = []
         while sum(map(len, lines)) < len(b) - 64:
             lines.append(b"(%010d.%06d) vcan0 0B1#00\n" % divmod(self._n, 1_000_000))
             self._n += 10_000
@@ -366,7 +371,7 @@ def _reference_frame_bits(ident: int, ext: bool, rtr: bool, dlc: int, data: byte
 
 def test_crc15_check_value_and_all_zero_frame():
     bits = np.unpackbits(np.frombuffer(b"123456789", dtype=np.uint8))[None, :]
-    assert int(logtools._crc15(bits)[0]) == 0x059E  # CRC-15/CAN check value
+    assert int(_crc15(bits)[0]) == 0x059E  # CRC-15/CAN check value
     # ID 0, DLC 0: 34 dominant bits get a stuff bit after every 5 -> 6, plus 13 trailer bits
     z = np.zeros(1, dtype=np.int64)
     assert frame_bits_exact(z, z.astype(bool), z.astype(bool), z, np.zeros((1, 8)), z)[0] == 53
@@ -584,7 +589,7 @@ def test_a_flood_of_random_ids_is_bounded(database):
     assert capped.frames == 400 and capped.load_exact.mean == pytest.approx(full.load_exact.mean)
     scanner = E2EScanner(database, max_unknown_ids=50).add_all(frames)
     (ifc,) = scanner.report().interfaces
-    assert len(ifc.rows) == 51 and ifc.rows[logtools.UNTRACKED_LABEL].frames == 350
+    assert len(ifc.rows) == 51 and ifc.rows[UNTRACKED_LABEL].frames == 350
     assert sum(r.unknown_id for r in ifc.rows.values()) == 400
     assert ifc.errors == 0  # listed, not E2E errors (dbc.codec.E2E_ERRORS)
 
@@ -807,12 +812,12 @@ def test_decode_keeps_its_table_and_reports_corruption(tmp_path, database, capsy
         _line(T0_US + 3, can.Message(arbitration_id=0x7FF, is_extended_id=False, data=b"")),
         "(1700000000.000004) vcan0 0B0#R",
     ]
-    rows = list(canlog.decode_lines(database, lines + ["junk"]))
+    rows = list(decode_lines(database, lines + ["junk"]))
     assert rows[0].startswith("1700000000.000000 ESP_WheelSpeeds  WheelSpeedFL=55.56 ")
     assert rows[1].endswith("[BAD CRC]") and rows[2].endswith("[length 1]")
     assert rows[3].endswith("[unknown id]") and rows[4].endswith("[remote frame]")
     assert rows[5].startswith("ERROR line 6")
-    assert canlog.decode_frame(database, parse_line(lines[0]))[0] == "ESP_WheelSpeeds"
+    assert decode_frame(database, parse_line(lines[0]))[0] == "ESP_WheelSpeeds"
 
 
 # --------------------------------------------------------------------------------------------
@@ -1032,6 +1037,70 @@ def test_console_script_lists_subcommands_and_reads_stdin(tmp_path, database):
 
 
 # --------------------------------------------------------------------------------------------
+# subcommands of other packages: entry points of the group canlog.commands
+# --------------------------------------------------------------------------------------------
+
+
+def _with_plugins(monkeypatch, **targets: str) -> None:
+    eps = [EntryPoint(name, value, canlog.PLUGIN_GROUP) for name, value in targets.items()]
+    monkeypatch.setattr(
+        canlog, "entry_points", lambda group: eps if group == canlog.PLUGIN_GROUP else []
+    )
+
+
+def test_the_bench_adds_kpi_through_its_entry_point():
+    (ep,) = [e for e in entry_points(group=canlog.PLUGIN_GROUP) if e.name == "kpi"]
+    assert ep.value == "hil_tests.canlog_kpi:command"
+    assert "kpi" not in canlog.SUBCOMMANDS  # dbc itself knows nothing of the HIL judge
+
+
+def test_a_plugin_is_listed_and_run(monkeypatch, capsys):
+    _with_plugins(monkeypatch, zz=f"{__name__}:PLUGIN")
+    assert canlog.main(["--help"]) == 0
+    assert "  zz       a test plugin\n" in capsys.readouterr().out
+    assert canlog.main(["zz", "a", "b"]) == 7
+    assert capsys.readouterr().out == "['a', 'b']\n"
+
+
+@pytest.mark.parametrize(
+    ("target", "says"),
+    [
+        ("no_such_module_xyz:command", "ModuleNotFoundError: No module named 'no_such_module_xyz'"),
+        (f"{__name__}:NOT_A_COMMAND", "is no canlog command"),
+        (f"{__name__}:broken_factory", "RuntimeError: boom"),
+    ],
+)
+def test_a_broken_plugin_is_one_line_never_a_traceback(monkeypatch, capsys, target, says):
+    _with_plugins(monkeypatch, bad=target)
+    assert canlog.main(["bad", "x"]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and len(cap.err.splitlines()) == 1, cap.err
+    assert cap.err.startswith("canlog bad: plugin 'bad' (") and says in cap.err
+    assert canlog.main(["--help"]) == 0  # the listing still works, and says what is wrong
+    assert f"  bad      (broken: plugin 'bad' ({target})" in capsys.readouterr().out
+
+
+def test_a_plugin_cannot_replace_a_builtin(monkeypatch, capsys):
+    _with_plugins(monkeypatch, stats=f"{__name__}:PLUGIN")
+    with pytest.raises(SystemExit):  # the built-in's own parser
+        canlog.main(["stats", "--help"])
+    assert "--from" in capsys.readouterr().out
+
+
+def _plugin_main(args: list[str]) -> int:
+    print(args)
+    return 7
+
+
+def broken_factory() -> canlog.CanlogCommand:
+    raise RuntimeError("boom")
+
+
+PLUGIN = canlog.CanlogCommand(help="a test plugin", main=_plugin_main)
+NOT_A_COMMAND = 42
+
+
+# --------------------------------------------------------------------------------------------
 # input that is no log, compressed logs, bad options: one line on stderr and exit status 2
 # --------------------------------------------------------------------------------------------
 
@@ -1063,7 +1132,8 @@ def _code(argv: list[str]) -> int:
     try:
         return canlog.main(argv)
     except SystemExit as exc:  # argparse
-        return int(exc.code)
+        assert isinstance(exc.code, int)
+        return exc.code
 
 
 @pytest.mark.parametrize("sub", _SUBS)
@@ -1091,7 +1161,10 @@ def test_an_empty_stdin_is_no_log(tmp_path):
 
 
 def _compressed(kind: str, blob: bytes) -> bytes:
-    return {"gz": gzip.compress, "bz2": bz2.compress, "xz": lzma.compress, "": bytes}[kind](blob)
+    pack: dict[str, Callable[[bytes], bytes]] = {
+        "gz": gzip.compress, "bz2": bz2.compress, "xz": lzma.compress, "": bytes
+    }  # fmt: skip
+    return pack[kind](blob)
 
 
 @pytest.mark.parametrize("sub", ["decode", "stats", "e2e", "convert"])
@@ -1201,7 +1274,7 @@ def test_reader_decompresses_by_content(kind, tmp_path, database):
     with LogReader(path) as r:
         assert (list(r), [str(e) for e in r.errors]) == want
         assert r.compression == {"gz": "gzip", "bz2": "bzip2", "xz": "xz"}[kind]
-    assert logtools.open_log(path).read() == blob.decode()  # the text reader of the HIL report
+    assert open_log(path).read() == blob.decode()  # the text reader of the HIL report
 
 
 def test_damaged_compressed_log_keeps_the_frames_before_the_damage(database):

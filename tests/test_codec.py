@@ -32,7 +32,7 @@ def _signal_values(draw, name: str) -> dict[str, float]:
             continue
         s = spec.signals[sig.name]
         if s.is_enum:
-            values[sig.name] = draw(st.sampled_from(sorted(sig.choices)))
+            values[sig.name] = draw(st.sampled_from(sorted(sig.choices or {})))
             continue
         lo, hi = s.minimum * s.si_factor, s.maximum * s.si_factor
         values[sig.name] = draw(st.floats(lo, hi, allow_nan=False))

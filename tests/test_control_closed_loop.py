@@ -17,10 +17,11 @@ import pytest
 from ecu.calib.control_config import load_control_config
 from ecu.calib.vehicle import load_vehicle
 from ecu.control.controller import Controller, ReferenceGenerator, VehicleState
+from ecu.control.interface import MpcSolution
 from ecu.control.model import S, rk4_step, rosenbrock_euler_step, steady_state
-from ecu.control.mpc import MpcSolution, QpInfo, QpStatus
 from ecu.planning.plan import Plan, PlanKind
 from ecu.safety.monitor import CommandSource
+from ecu.solvers.qp import QpInfo, QpStatus
 
 ROOT = Path(__file__).resolve().parents[1]
 VEHICLE = load_vehicle(ROOT / "ecu/calib/data/vehicles/e_class_sedan.yaml")
@@ -181,8 +182,8 @@ def test_qp_failures_fall_back_and_recover_in_closed_loop() -> None:
     log = run(ctrl, plan, x0, 9.0, hook=fail_cycles(first, last))
     src = log["source"]
     assert np.all(src[:first] == CommandSource.MPC)
-    assert np.all(src[first : first + n_shift] == CommandSource.SHIFTED)
-    assert np.all(src[first + n_shift : last] == CommandSource.FALLBACK)
+    assert np.all(src[first : first + n_shift] == CommandSource.SHIFTED_SOLUTION)
+    assert np.all(src[first + n_shift : last] == CommandSource.FALLBACK_CONTROLLER)
     assert np.all(src[last:] == CommandSource.MPC)
     err = log["y"] - lane_change(log["x"])
     assert np.max(np.abs(err)) < 0.5  # the stabilising controller keeps it on the path

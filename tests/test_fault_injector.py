@@ -16,10 +16,11 @@ from dbc.codec import CanDatabase, FramePacker, FrameParser, Reject
 from ecu.calib.loader import ConfigError, from_mapping
 from hil_tests import kpi
 from hil_tests.checks import parse_sections
+from hil_tests.faults_schema import InjectorSection, bench_faults
 from hil_tests.injector import Injector, flood_frame, flood_rate_fps
 from hil_tests.kpi import RunLog, Series
 from hil_tests.runner import frame_accounting
-from plant_sim.faults import FaultsSection, FrameFault, FrameFaultLayer, InjectorSection
+from plant_sim.faults import FaultsSection, FrameFault, FrameFaultLayer
 
 DB = CanDatabase()
 
@@ -197,8 +198,8 @@ def test_raw_value_writes_exactly_the_signal_bits(value):
     ],
 )
 def test_schema_errors_name_the_field(section, where):
-    with pytest.raises(ConfigError) as exc:
-        from_mapping(FaultsSection, section, "faults")
+    with pytest.raises(ConfigError) as exc:  # the plant's part at load, then the bench's
+        bench_faults(from_mapping(FaultsSection, section, "faults"))
     assert where in str(exc.value)
 
 

@@ -5,7 +5,7 @@ A log is drawn as a list of lines, each a valid ``candump -l`` line of a known f
 extended, remote ``R``/``R5``, CAN FD ``##F``, error frames, ``candump -x`` direction flags,
 ``.``-separated bytes, the ``_D`` raw-DLC suffix, CRLF ends), a known-bad line (bad time stamp,
 missing parts, bad hex, odd-length or over-long data, bad IDs, NUL and non-UTF-8 bytes), or a
-blank line. Every reader of the project (``dbc.log.logtools.LogReader`` in chunks of any size,
+blank line. Every reader of the project (``dbc.log.reader.LogReader`` in chunks of any size,
 ``iter_log`` over text lines, ``ecu.runtime.replay.read_frames`` and ``hil_tests.kpi.read_run_log``
 over a file) must give exactly the good lines' frames, in order, and one error per bad line
 naming that line. The tests complement ``tests/test_canlog.py`` (fast path = full grammar,
@@ -26,7 +26,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dbc.log.logtools import (
+from dbc.log.reader import (
     EmptyLogError,
     LogLineError,
     LogReader,

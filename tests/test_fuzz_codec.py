@@ -53,9 +53,9 @@ def garbage_frame(draw) -> can.Message:
         data = b""
     elif draw(st.booleans()) and fid in DB.by_id:
         # a plausible payload with a valid CRC, so the later checks are reached
-        data = bytearray(draw(st.binary(min_size=8, max_size=8)))
-        data[0] = e2e_crc(data, DB.by_id[fid].data_id)
-        data = bytes(data)
+        payload = bytearray(draw(st.binary(min_size=8, max_size=8)))
+        payload[0] = e2e_crc(payload, DB.by_id[fid].data_id)
+        data = bytes(payload)
     else:
         data = draw(st.binary(max_size=64 if fd else 8))
     dlc = draw(st.sampled_from([len(data), len(data), draw(st.integers(0, 15))]))

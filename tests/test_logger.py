@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from dbc.benchclock import LOCKSTEP_EPOCH_S
 from dbc.bus.logger import CandumpLogger, format_candump_line, read_candump
 from dbc.codec import FramePacker
-from dbc.log.canlog import LogLineError, iter_log, parse_line
+from dbc.log.reader import LogLineError, iter_log, parse_line
 from tests.conftest import run, script
 
 

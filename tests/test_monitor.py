@@ -117,12 +117,12 @@ def test_fallback_chain_order(n_fail: int, max_shift: int) -> None:
         bad = np.full((NC, 2), np.nan) if k % 2 else seq  # NaN, or a not-solved QP
         out = mon.step(bad, k % 2 == 1, 20.0, fallback)  # NaN "solved", or not solved
         if k <= max_shift:
-            assert out.source == CommandSource.SHIFTED and out.shifted_steps == k
+            assert out.source == CommandSource.SHIFTED_SOLUTION and out.shifted_steps == k
             assert out.steer_wheel_angle_rad == pytest.approx(seq[k, 0])
             assert out.wheel_torque_nm == pytest.approx(seq[k, 1])
             assert not calls  # the fallback controller is computed only when needed
         else:
-            assert out.source == CommandSource.FALLBACK
+            assert out.source == CommandSource.FALLBACK_CONTROLLER
     # recovery: a good solution is used again at once
     assert mon.step(seq, True, 20.0, fallback).source == CommandSource.MPC
 

@@ -94,7 +94,7 @@ def _atheris_worker(target: str, libfuzzer_args: list[str]) -> None:  # pragma: 
 
         import can
 
-        from dbc.log.logtools import LogLineError, LogReader, parse_line
+        from dbc.log.reader import LogLineError, LogReader, parse_line
     if target == "canlog_line":
 
         def one(data: bytes) -> None:

@@ -206,9 +206,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"attach a terminal: canbus exec --name {args.name} -- bash")
             return 0
         if args.cmd == "status":
-            pid = running_pid(args.name)
-            print(f"'{args.name}': " + (f"running (PID {pid})" if pid else "not running"))
-            return 0 if pid else 1
+            running = running_pid(args.name)
+            print(f"'{args.name}': " + (f"running (PID {running})" if running else "not running"))
+            return 0 if running else 1
         if args.cmd == "stop":
             print(f"'{args.name}': " + ("stopped" if stop(args.name) else "was not running"))
             return 0

@@ -8,7 +8,10 @@ Subcommands::
     canlog e2e     LOG [--json]                   counter/CRC/length/range errors (exit 1 if any)
     canlog plot    LOG --signal MSG.SIG ... --out FILE.png   signals against time
     canlog convert LOG --out FILE.asc|.blf|.mf4   Vector ASC / BLF, ASAM MDF4 through python-can
-    canlog kpi     LOG --scenario S [--json]      the HIL report of a logged run
+    canlog kpi     LOG --scenario S [--json]      the HIL report of a logged run (a plugin)
+
+Other packages add subcommands through entry points of the group ``canlog.commands``
+(:class:`CanlogCommand`); the HIL bench adds ``kpi`` so (``hil_tests/canlog_kpi.py``).
 
 ``LOG`` is a ``candump -l`` file (ours or can-utils'), ``-`` for stdin, gzip/bzip2/xz
 compressed or not (told by its first bytes). ``--from/--to`` select a time window in seconds
@@ -31,37 +34,21 @@ import os
 import struct
 import sys
 import time
-import zlib
 from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from datetime import UTC, datetime
+from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
 
 from dbc.bus.logger import record_main
 from dbc.busload import BITRATE_BPS
 from dbc.cli_util import parse_cli
 from dbc.codec import CanDatabase
-from dbc.log.logtools import (
-    E2EReport,
-    E2EScanner,
-    FrameDecoder,
-    LogFormatError,
-    LogFrame,
-    LogLineError,
-    LogReader,
-    LogStats,
-    PeriodStats,
-    SeriesCollector,
-    StatsReport,
-    decode_frame,
-    decode_lines,
-    format_row,
-    format_value,
-    iter_log,
-    parse_line,
-    parse_signal_ref,
-    select_signals,
-    time_window,
-)
+from dbc.log.decode import FrameDecoder, format_row, format_value, select_signals
+from dbc.log.e2e import E2EReport, E2EScanner
+from dbc.log.reader import LogFormatError, LogFrame, LogLineError, LogReader, time_window
+from dbc.log.series import SeriesCollector, parse_signal_ref
+from dbc.log.stats import LogStats, PeriodStats, StatsReport
 
 #: Bad lines printed one by one before only the total is reported.
 MAX_ERRORS_SHOWN = 100
@@ -85,7 +72,6 @@ SUBCOMMANDS = {
     "e2e": "E2E check of every frame (counter, CRC, length, range); exit 1 on any error",
     "plot": "chosen signals against time to a PNG (needs matplotlib)",
     "convert": "convert to Vector ASC or BLF, or ASAM MDF4 (python-can writers)",
-    "kpi": "the HIL report of a logged run: KPIs and the scenario's checks",
 }
 
 
@@ -779,64 +765,6 @@ def convert_main(args: list[str]) -> int:
 # --------------------------------------------------------------------------------------------
 
 
-def kpi_main(args: list[str]) -> int:
-    """``canlog kpi LOG --scenario S``: the HIL report (KPIs and checks) of any log of a run."""
-    p = argparse.ArgumentParser(
-        prog="canlog kpi",
-        description="KPIs and checks of a logged run of a HIL scenario. Exit code 0 passed, "
-        "1 failed, 2 bad input, 3 failed on a disturbed bench (a witnessed stall of the machine "
-        "as long as the ECU's shortest input timeout: the run does not judge the ECU).",
-    )
-    p.add_argument("log", type=Path)
-    p.add_argument("--scenario", required=True, help="bundled scenario name or a YAML file")
-    p.add_argument("--json", action="store_true", help="the whole report as JSON")
-    p.add_argument(
-        "--platform-stalls", type=Path, nargs="+", default=None, metavar="FILE",
-        help="the platform witnesses' records of the run (default: platform-stalls.cpu*.jsonl "
-        "beside the log): deadline misses inside a machine stall are reported as the platform's",
-    )  # fmt: skip
-    ns = parse_cli(p, args)
-    from ecu.calib.loader import ConfigError
-    from hil_tests.runner import disturbed_bench_message, judge_log, verdict_exit_code
-
-    # the log must be one (not a directory, an empty file, garbage), and its bad lines are
-    # listed with their numbers as by every subcommand; the report counts them
-    if str(ns.log) == "-":
-        p.error("LOG must be a file (the report reads it more than once)")
-    errors = _Errors(p.prog, str(ns.log))
-    reader = _open_reader(p.prog, ns.log, errors)
-    if reader is None:
-        return 2
-    try:
-        with reader:
-            for _ in reader:
-                pass
-    except LogFormatError as exc:
-        print(f"{p.prog}: {ns.log}: {exc}", file=sys.stderr)
-        return 2
-    errors.summary()
-    try:
-        report = judge_log(ns.log, ns.scenario, platform_stalls=ns.platform_stalls)
-    except OSError as exc:  # a scenario or stall record that is missing or unreadable
-        what = f"cannot read {exc.filename}: {exc.strerror}" if exc.filename else str(exc)
-        print(f"canlog kpi: {what}", file=sys.stderr)
-        return 2
-    except (EOFError, zlib.error, ConfigError, ValueError) as exc:
-        print(f"canlog kpi: {exc}", file=sys.stderr)
-        return 2
-    if ns.json:
-        print(json.dumps(report, indent=2, default=str))
-    else:
-        from hil_tests.fmt import check_lines
-
-        print("\n".join(check_lines(report)))
-        print(f"{'PASSED' if report['passed'] else 'FAILED'}: {report['scenario']}, {ns.log}")
-        note = disturbed_bench_message(report)
-        if note:
-            print(note)
-    return verdict_exit_code(report)
-
-
 _MAINS: dict[str, Callable[[list[str]], int]] = {
     "record": record_main,
     "decode": decode_main,
@@ -844,28 +772,113 @@ _MAINS: dict[str, Callable[[list[str]], int]] = {
     "e2e": e2e_main,
     "plot": plot_main,
     "convert": convert_main,
-    "kpi": kpi_main,
 }
+
+
+# --------------------------------------------------------------------------------------------
+# subcommands of other packages (entry points of the group canlog.commands)
+# --------------------------------------------------------------------------------------------
+
+#: The entry-point group through which another package adds a subcommand: the entry point's
+#: name is the subcommand, its object a :class:`CanlogCommand` (or a callable returning one).
+PLUGIN_GROUP = "canlog.commands"
+
+
+@dataclass(frozen=True)
+class CanlogCommand:
+    """A subcommand added by another package. ``main`` gets the arguments after the
+    subcommand's name, parses them with its own ``argparse`` parser (``prog="canlog NAME"``,
+    as every subcommand here does) and returns the exit status; ``help`` is its line in
+    ``canlog --help``."""
+
+    help: str
+    main: Callable[[list[str]], int]
+
+
+class PluginError(Exception):
+    """A plugin that cannot be loaded or is no :class:`CanlogCommand` (one line)."""
+
+
+def _plugins() -> dict[str, EntryPoint]:
+    """The installed plugins by subcommand name, sorted; a built-in name always wins."""
+    found = {ep.name: ep for ep in entry_points(group=PLUGIN_GROUP) if ep.name not in _MAINS}
+    return dict(sorted(found.items()))
+
+
+def _load_plugin(name: str, ep: EntryPoint) -> CanlogCommand:
+    """The plugin's command; :class:`PluginError` (never a traceback) if it is broken."""
+    where = f"plugin {name!r} ({ep.value})"
+    try:
+        obj = ep.load()
+        if not _is_command(obj) and callable(obj):
+            obj = obj()
+    except Exception as exc:  # noqa: BLE001 - whatever breaks in someone else's package
+        raise PluginError(f"{where} cannot be loaded: {type(exc).__name__}: {exc}") from None
+    if not _is_command(obj):
+        raise PluginError(f"{where} is no canlog command (help and main) but {obj!r:.60}")
+    return obj
+
+
+def _is_command(obj: object) -> bool:
+    """Duck-typed: ``python -m dbc.log.canlog`` and a plugin may see two CanlogCommand classes."""
+    return isinstance(getattr(obj, "help", None), str) and callable(getattr(obj, "main", None))
+
+
+def _plugin_help(name: str, ep: EntryPoint) -> str:
+    try:
+        return _load_plugin(name, ep).help
+    except PluginError as exc:
+        return f"(broken: {exc})"
+
+
+def read_whole_log(prog: str, log: str | Path) -> bool:
+    """Read all of ``log`` as every subcommand does (for a plugin that reads it itself): bad
+    lines on stderr with their numbers, then their total; False (one line on stderr) if it
+    cannot be read or is no log at all (a directory, an empty file, garbage)."""
+    errors = _Errors(prog, str(log))
+    reader = _open_reader(prog, log, errors)
+    if reader is None:
+        return False
+    try:
+        with reader:
+            for _ in reader:
+                pass
+    except LogFormatError as exc:
+        print(f"{prog}: {log}: {exc}", file=sys.stderr)
+        return False
+    errors.summary()
+    return True
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    width = max(len(k) for k in SUBCOMMANDS)
+    plugins = _plugins()
+    listing = dict(SUBCOMMANDS)
+    if not argv or argv[0] in ("-h", "--help"):  # only the listing loads every plugin
+        listing.update({name: _plugin_help(name, ep) for name, ep in plugins.items()})
+    width = max(len(k) for k in listing)
     p = argparse.ArgumentParser(
         prog="canlog",
         description="Record and inspect candump logs of the bench bus.",
         epilog="subcommands:\n"
-        + "\n".join(f"  {k:<{width}}  {v}" for k, v in SUBCOMMANDS.items())
+        + "\n".join(f"  {k:<{width}}  {v}" for k, v in listing.items())
         + "\n\nRun 'canlog SUBCOMMAND --help' for the options of each.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("subcommand", choices=tuple(SUBCOMMANDS))
+    p.add_argument("subcommand", choices=(*SUBCOMMANDS, *plugins))
     if not argv or argv[0] in ("-h", "--help"):
         p.print_help()
         return 0 if argv else 2
     ns = parse_cli(p, argv[:1])
     try:
-        return _MAINS[ns.subcommand](argv[1:])
+        if ns.subcommand in _MAINS:
+            return _MAINS[ns.subcommand](argv[1:])
+        try:
+            command = _load_plugin(ns.subcommand, plugins[ns.subcommand])
+        except PluginError as exc:
+            print(f"canlog {ns.subcommand}: {exc}", file=sys.stderr)
+            return 2
+        return command.main(argv[1:])
     except BrokenPipeError:  # e.g. 'canlog decode big.log | head'
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
@@ -875,15 +888,13 @@ def main(argv: list[str] | None = None) -> int:
 
 
 __all__ = [
-    "LogFrame",
-    "LogLineError",
-    "decode_frame",
-    "decode_lines",
+    "PLUGIN_GROUP",
+    "CanlogCommand",
+    "PluginError",
     "format_e2e",
     "format_stats",
-    "iter_log",
     "main",
-    "parse_line",
+    "read_whole_log",
 ]
 
 if __name__ == "__main__":

@@ -3,12 +3,13 @@
 Independent of the optimiser (it imports nothing of the MPC). Every cycle it
 
 1. chooses the command source along the fallback chain (DESIGN.md §7, §9):
-   ``MPC`` (a solved, finite QP solution) -> ``SHIFTED`` (the last good solution shifted by
-   the cycles elapsed since, up to ``max_shifted_steps``) -> ``FALLBACK`` (the stabilising
-   controller below) -> ``HOLD`` (steering held, gentle braking) if even that is not finite;
+   ``MPC`` (a solved, finite QP solution) -> ``SHIFTED_SOLUTION`` (the last good solution
+   shifted by the cycles elapsed since, up to ``max_shifted_steps``) -> ``FALLBACK_CONTROLLER``
+   (the stabilising controller below) -> ``HOLD`` (steering held, gentle braking) if even that
+   is not finite;
 2. clamps the chosen command to the actuator limits, the per-cycle rate limits and the ISO
-   11270 lateral envelope. The values of :class:`CommandSource` equal the DBC's
-   ``CmdSource`` value table.
+   11270 lateral envelope. The names and values of :class:`CommandSource` equal the DBC's
+   ``CmdSource`` value table (tests/test_dbc_enums.py).
 
 Lateral envelope. The steady-state lateral acceleration of the single-track model for a
 steering-wheel angle ``delta_sw`` at speed u is (linear tyres)::
@@ -33,21 +34,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from enum import IntEnum, IntFlag
+from enum import IntFlag
 
 import numpy as np
 
+from dbc.enums import CmdSource as CommandSource
 from ecu.calib.control_config import FallbackConfig, MonitorLimits
 from ecu.calib.vehicle import VehicleCalibration
-
-
-class CommandSource(IntEnum):
-    """Which path produced the command (DBC ``CmdSource``)."""
-
-    MPC = 0
-    SHIFTED = 1
-    FALLBACK = 2
-    HOLD = 3
 
 
 class LimitFlag(IntFlag):
@@ -265,14 +258,14 @@ class OutputMonitor:
             self._age += 1
             if self._age <= min(self.max_shifted_steps, self._stored.shape[0] - 1):
                 row = self._stored[self._age]
-                return float(row[0]), float(row[1]), CommandSource.SHIFTED, self._age
+                return float(row[0]), float(row[1]), CommandSource.SHIFTED_SOLUTION, self._age
             self._stored = None
         try:
             steer, torque = fallback()
         except (ArithmeticError, ValueError, IndexError):
             steer, torque = math.nan, math.nan
         if math.isfinite(steer) and math.isfinite(torque):
-            return float(steer), float(torque), CommandSource.FALLBACK, 0
+            return float(steer), float(torque), CommandSource.FALLBACK_CONTROLLER, 0
         return self.prev_steer, self.hold_torque_nm, CommandSource.HOLD, 0
 
     def limit(

@@ -19,23 +19,11 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import IntEnum
-from typing import Literal
 
-from ecu.calib.loader import rng
-
-Reaction = Literal["degrade", "soft_disable", "immediate_disable", "monitor"]
-
-
-class ControllerState(IntEnum):
-    """Values match the DBC's ``ADAS_Status.ControllerState`` value table."""
-
-    OFF = 0
-    ACTIVE = 1
-    DEGRADED = 2
-    SAFE_STOP = 3
-    FAULT = 4
+from dbc.enums import ControllerState, FaultCode
+from ecu.calib.ecu_config import Reaction, SupervisionParams
 
 
 class EventType(IntEnum):
@@ -48,53 +36,12 @@ class EventType(IntEnum):
     IMMEDIATE_DISABLE = 4
 
 
-class FaultCode(IntEnum):
-    """Values match the DBC's ``ADAS_Status.FaultCode`` value table."""
-
-    NONE = 0
-    INPUT_TIMEOUT = 1
-    INPUT_E2E = 2
-    INPUT_RANGE = 3
-    RADAR_LOST = 4
-    LOC_LOST = 5
-    QP_FAILED = 6
-    DEADLINE_OVERRUN = 7
-    PLANNER_FAILED = 8
-    SPOOFED_COMMAND = 9
-    ACTUATOR_FAULT = 10
-    PLANNER_LATE = 11
-    SYNC_LOST = 12
-    SHUTDOWN = 13
-    INTERNAL_ERROR = 14
-    """An exception inside a control cycle (a software error, whatever its trigger): the cycle
-    is abandoned and the ECU latches FAULT (commands disabled), counted in
-    ``ADAS_Diag.CycleExceptions``."""
-    LOC_IMPLAUSIBLE = 15
-    """Localisation frames with a valid E2E protection and in-range signals that cannot be true
-    (off the map, not reachable from the previous pose): rejected like a corrupted frame,
-    counted in ``ADAS_Diag.RxImplausible``."""
-
-
 _REACTION_EVENT = {
     "degrade": EventType.DEGRADE,
     "soft_disable": EventType.SOFT_DISABLE,
     "immediate_disable": EventType.IMMEDIATE_DISABLE,
     "monitor": EventType.NONE,
 }
-
-
-@dataclass(frozen=True)
-class SupervisionParams:
-    timeout_factor: float = field(default=5.0, metadata=rng(gt=1))
-    errors_to_invalid: int = field(default=5, metadata=rng(ge=1))
-    error_window_s: float = field(default=1.0, metadata=rng(gt=0))
-    good_frames_to_recover: int = field(default=10, metadata=rng(ge=1))
-    engage_after_valid_s: float = field(default=0.2, metadata=rng(ge=0))
-    resume_after_s: float = field(default=2.0, metadata=rng(ge=0))
-    qp_fallback_cycles_to_soft_disable: int = field(default=25, metadata=rng(ge=1))
-    deadline_misses_to_soft_disable: int = field(default=5, metadata=rng(ge=1))
-    planner_failures_to_soft_disable: int = field(default=10, metadata=rng(ge=1))
-    messages: dict[str, Reaction] = field(default_factory=dict)
 
 
 _SPECIFIC_FAULTS = (FaultCode.LOC_IMPLAUSIBLE,)

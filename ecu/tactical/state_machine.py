@@ -31,51 +31,10 @@ Every transition has a minimum dwell time so modes do not chatter. Pure logic: n
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from enum import IntEnum
+from dataclasses import dataclass
 
-from ecu.calib.loader import rng
-
-
-class TacticalState(IntEnum):
-    """Values match the DBC's ``ADAS_Status.TacticalState`` value table."""
-
-    LANE_KEEP = 0
-    FOLLOW = 1
-    LANE_CHANGE = 2
-    LANE_KEEP_PASS = 3
-    RETURN_BACK = 4
-
-
-@dataclass(frozen=True)
-class TacticalParams:
-    free_headway_s: float = field(default=5.0, metadata=rng(gt=0))
-    lane_change_headway_s: float = field(default=2.5, metadata=rng(gt=0))
-    follow_headway_s: float = field(default=2.0, metadata=rng(gt=0))
-    prepare_headway_s: float = field(default=2.8, metadata=rng(gt=0))
-    headway_hysteresis_s: float = field(default=0.5, metadata=rng(ge=0))
-    pass_distance_m: float = field(default=20.0, metadata=rng(ge=0))
-    overtake_speed_margin_mps: float = field(default=1.0, metadata=rng(ge=0))
-    adjacent_gap_front_m: float = field(default=20.0, metadata=rng(ge=0))
-    adjacent_gap_rear_m: float = field(default=15.0, metadata=rng(ge=0))
-    lane_change_duration_s: float = field(default=5.0, metadata=rng(gt=0))
-    in_lane_tolerance_m: float = field(default=0.35, metadata=rng(gt=0))
-    min_dwell_s: float = field(default=1.0, metadata=rng(ge=0))
-    radar_range_m: float = field(default=150.0, metadata=rng(gt=0))
-    headway_speed_floor_mps: float = field(default=5.0, metadata=rng(gt=0))
-    """Headway is gap / max(v_host, this): a slow host close behind a stopped car is
-    following, not free (the plain gap / v grows without bound as v -> 0)."""
-    overtaking_enabled: bool = True
-
-    def validate(self) -> None:
-        if not self.follow_headway_s < self.lane_change_headway_s < self.free_headway_s:
-            raise ValueError(
-                "need follow_headway_s < lane_change_headway_s < free_headway_s "
-                f"(got {self.follow_headway_s}, {self.lane_change_headway_s}, "
-                f"{self.free_headway_s})"
-            )
-        if self.prepare_headway_s <= self.lane_change_headway_s:
-            raise ValueError("prepare_headway_s must exceed lane_change_headway_s")
+from dbc.enums import TacticalState
+from ecu.calib.ecu_config import TacticalParams
 
 
 @dataclass(frozen=True)
@@ -86,7 +45,8 @@ class RoadObject:
     station_m: float
     offset_m: float
     speed_mps: float
-    length_m: float = 5.0
+    length_m: float
+    """Assumed for a radar track (``objects.length_m`` of the ECU calibration)."""
 
 
 @dataclass(frozen=True)
