@@ -21,6 +21,7 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
 
 import clarabel  # noqa: E402
 import numpy as np  # noqa: E402
@@ -28,18 +29,19 @@ import osqp  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-
 import bench_ecu  # noqa: E402
+from bench_stats import median, percentile  # noqa: E402
 
+from ecu.calib.osqp_settings import OsqpSettings  # noqa: E402
 from ecu.control import acc as acc_module  # noqa: E402
-from ecu.control import mpc as mpc_module  # noqa: E402
+from ecu.control.condensed_mpc import CondensedMpcQp  # noqa: E402
 
 
-def record_problems() -> tuple[list[tuple], object]:
+def record_problems() -> tuple[list[tuple], OsqpSettings]:
     """Run the ECU on the reference stream; return (P, q, A, l, u, warm x, warm y) per ACC QP."""
     problems: list[tuple] = []
-    settings: list[object] = []
-    solve = mpc_module.CondensedMpcQp.solve
+    settings: list[OsqpSettings] = []
+    solve = CondensedMpcQp.solve
 
     def recording_solve(self, *args, **kwargs):
         warm = self.shifted_warm_start() if getattr(self, "_bench_acc", False) else None
@@ -57,13 +59,13 @@ def record_problems() -> tuple[list[tuple], object]:
         settings.append(self.cfg.osqp)
         return model
 
-    mpc_module.CondensedMpcQp.solve = recording_solve
+    CondensedMpcQp.solve = recording_solve
     acc_module.AccMpc._model_for = tagging_model_for
     try:
         meta = json.loads((bench_ecu.REFERENCE_DIR / f"{bench_ecu.SCENARIO}.json").read_text())
         bench_ecu.run_detailed(bench_ecu.REFERENCE_DIR / f"{bench_ecu.SCENARIO}.log.gz", meta)
     finally:
-        mpc_module.CondensedMpcQp.solve = solve
+        CondensedMpcQp.solve = solve
         acc_module.AccMpc._model_for = init
     return problems, settings[0]
 
@@ -78,15 +80,17 @@ def exact_first_command(P, q, A, l, u) -> float:
     return float(np.asarray(sol.x)[0])
 
 
-def budget_run(problems, settings, budget: int) -> dict:
+def budget_run(problems: list[tuple], settings: OsqpSettings, budget: int) -> dict:
     kwargs = replace(settings, max_iter=budget).as_kwargs()
-    solver, p_now = None, None
+    solver: osqp.OSQP | None = None
+    p_now = None
     a0, times, iters, residuals = [], [], [], []
     for P, q, A, l, u, warm in problems:
         if p_now is None or not np.array_equal(P, p_now):
             solver = osqp.OSQP()
             solver.setup(sp.csc_matrix(np.triu(P)), q, A, l, u, **kwargs)
             p_now = P
+        assert solver is not None
         solver.update(q=q, l=l, u=u)
         if warm is not None:
             solver.warm_start(x=warm[0], y=warm[1])
@@ -110,19 +114,19 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     problems, settings = record_problems()
     exact = np.array([exact_first_command(*pr[:5]) for pr in problems])
-    rows = {}
+    rows: dict[int, dict[str, Any]] = {}
     for budget in args.budgets:
         r = budget_run(problems, settings, budget)
         err = np.abs(r["a0"] - exact)
         rows[budget] = {
             "a0_error_mps2": {
-                "p50": float(np.median(err)),
-                "p99": float(np.percentile(err, 99)),
+                "p50": median(err),
+                "p99": percentile(err, 99),
                 "max": float(err.max()),
             },
             "solve_ms": {
-                "p50": float(np.median(r["solve_ms"])),
-                "p99": float(np.percentile(r["solve_ms"], 99)),
+                "p50": median(r["solve_ms"]),
+                "p99": percentile(r["solve_ms"], 99),
                 "max": float(r["solve_ms"].max()),
             },
             "budget_exhausted": int(np.sum(r["iterations"] >= budget)),

@@ -36,12 +36,17 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-import ecu.control.mpc as mpc_module  # noqa: E402
+import ecu.control.linear_mpc as linear_mpc_module  # noqa: E402
+import ecu.control.ltv_mpc as ltv_mpc_module  # noqa: E402
 from ecu.calib.control_config import load_control_config  # noqa: E402
 from ecu.calib.vehicle import load_vehicle  # noqa: E402
+from ecu.control.condensed_mpc import CondensedMpcQp  # noqa: E402
 from ecu.control.controller import Controller, ReferenceGenerator, VehicleState  # noqa: E402
 from ecu.control.model import S, rk4_step, steady_state  # noqa: E402
 from ecu.planning.plan import Plan, PlanKind  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_stats import median, percentile  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -98,8 +103,8 @@ class Timer:
 def stats(values: list[float]) -> dict[str, float]:
     a = np.asarray(values) * 1e3
     return {
-        "median_ms": float(np.median(a)),
-        "p99_ms": float(np.percentile(a, 99)),
+        "median_ms": median(a),
+        "p99_ms": percentile(a, 99),
         "max_ms": float(np.max(a)),
         "mean_ms": float(np.mean(a)),
         "n": int(a.size),
@@ -119,9 +124,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     timer = Timer()
     # thin timing wrappers around what the controller calls
-    mpc_module.discretise = timer.wrap("linearisation", mpc_module.discretise)
-    mpc_module.condense = timer.wrap("condensing", mpc_module.condense)
-    mpc_module.CondensedMpcQp.solve = timer.wrap("qp", mpc_module.CondensedMpcQp.solve)
+    ltv_mpc_module.discretise = timer.wrap("linearisation", ltv_mpc_module.discretise)
+    condensing = timer.wrap("condensing", ltv_mpc_module.condense)
+    ltv_mpc_module.condense = linear_mpc_module.condense = condensing
+    CondensedMpcQp.solve = timer.wrap("qp", CondensedMpcQp.solve)  # type: ignore[method-assign]
     ReferenceGenerator.generate = timer.wrap("reference", ReferenceGenerator.generate)
 
     ctrl = Controller(config, vehicle)
@@ -173,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
         "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
         "machine": platform.machine(),
         "timings": {k: stats(timer.samples[k]) for k in order if k in timer.samples},
-        "qp_iterations": {"median": float(np.median(iters)), "max": int(np.max(iters))},
+        "qp_iterations": {"median": median(iters), "max": int(np.max(iters))},
         "qp_solved_fraction": float(np.mean(np.asarray(statuses) == 1)),
         "mpc_source_fraction": float(np.mean(np.asarray(sources) == 0)),
         "max_abs_lateral_error_m": float(np.nanmax(np.abs(lat_err))),

@@ -24,8 +24,12 @@ from ecu.calib.road import load_road
 from ecu.calib.vehicle import load_vehicle
 from ecu.planning.lane_change import plan_lane_change
 from ecu.planning.path import PathPlanner, RoadObstacle
-from ecu.planning.planner import PlannerSetup, PlannerWorker, PlanningRequest
+from ecu.planning.planner import PlannerSetup, PlanningRequest
 from ecu.planning.speed import SpeedPlanner
+from ecu.runtime.planner_worker import PlannerWorker
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_stats import median, percentile  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 MAPS = ROOT / "ecu" / "calib" / "data" / "maps"
@@ -37,8 +41,8 @@ def stats(samples_s: list[float], scale: float = 1e3) -> dict[str, float]:
     a = np.asarray(samples_s) * scale
     return {
         "n": int(a.size),
-        "median": float(np.median(a)),
-        "p99": float(np.percentile(a, 99)),
+        "median": median(a),
+        "p99": percentile(a, 99),
         "max": float(np.max(a)),
         "mean": float(np.mean(a)),
     }
@@ -168,7 +172,7 @@ def bench_path(cfg_all, n_values: list[int], rounds: int) -> dict:
             res[f"{kind}_{map_name}_n{n}"] = {
                 "wall_ms": stats(wall[1:]),
                 "osqp_run_time_ms": stats(osqp_t[1:]),
-                "iterations_median": float(np.median(iters)),
+                "iterations_median": median(iters),
                 "iterations_max": int(np.max(iters)),
                 "fallbacks": int(fallbacks),
             }
@@ -285,7 +289,7 @@ def bench_gil(setup: PlannerSetup, solves: int) -> dict:
     cfg = dataclasses.replace(cfg, path=dataclasses.replace(cfg.path, n_intervals=400, osqp=tight))
     planner = dataclasses.replace(setup, config=cfg).build()
     planner.plan(PlanningRequest(stamp_s=0.0, station_m=60.0, offset_m=-1.875, speed_mps=18.0))
-    solver = next(iter(planner.path._qps.values())).solver
+    solver = next(iter(planner.path._qps.values())).qp.workspace
     in_solve, done = threading.Event(), threading.Event()
     dur: list[float] = []
 

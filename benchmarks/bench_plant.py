@@ -24,6 +24,9 @@ from plant_sim.plant_config import load_plant
 from plant_sim.scenario import HostInit, LaneChange, SpeedPhase, TrafficSpec, Trigger
 from plant_sim.sim import ActuatorCommands, Simulation
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_stats import median, percentile  # noqa: E402
+
 REPO = Path(__file__).resolve().parents[1]
 
 VEHICLE_FILE = REPO / "ecu" / "calib" / "data" / "vehicles" / "e_class_sedan.yaml"
@@ -154,8 +157,8 @@ def main(argv: list[str] | None = None) -> int:
     _, durs = run_once(args.seconds, per_step=True)
     durs_us = sorted(d / 1000.0 for d in durs)
 
-    def pct(p):
-        return durs_us[min(len(durs_us) - 1, int(p / 100.0 * len(durs_us)))]
+    def pct(p: float) -> float:
+        return percentile(durs_us, p)
 
     breakdown = component_breakdown()
     result = {
@@ -163,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
         "runs": args.runs,
         "simulated_seconds_per_run": args.seconds,
         "real_time_factor": {
-            "median": statistics.median(rtfs),
+            "median": median(rtfs),
             "min": min(rtfs),
             "max": max(rtfs),
             "all": rtfs,

@@ -53,6 +53,9 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_stats import median, percentile  # noqa: E402
+
 REPO = Path(__file__).resolve().parents[1]
 BENCH = REPO / "benchmarks"
 BIN = Path(sys.executable).parent
@@ -128,8 +131,8 @@ def summary(values: Any, scale: float = 1.0) -> dict[str, float]:
     if a.size == 0:
         raise ValueError("no samples")
     return {
-        "p50": float(np.median(a)),
-        "p99": float(np.percentile(a, 99)),
+        "p50": median(a),
+        "p99": percentile(a, 99),
         "max": float(a.max()),
         "mean": float(a.mean()),
         "n": int(a.size),
@@ -365,7 +368,7 @@ def _bus_mix(n: int) -> list[Any]:
     import can
 
     from dbc.codec import CanDatabase
-    from dbc.log.logtools import synthetic_log
+    from dbc.log.synth import synthetic_log
 
     msgs = []
     for line in synthetic_log(CanDatabase(), n / 1000.0 + 1.0):
@@ -493,7 +496,7 @@ def bench_bus(b: Budget, workdir: Path) -> dict[str, Any]:
         "requested_rate_hz": b.bus_rate_hz,
         "frames_per_run": b.bus_frames,
         "runs": runs,
-        "frames_per_s_p50": float(np.median(fps)),
+        "frames_per_s_p50": median(fps),
         "lost_frames": int(sum(r["sent"] - r["received"] for r in runs)),
         "all_ok": all(r["ok"] for r in runs),
         "bus_full_load_frames_per_s": full_load_frames_per_s(),

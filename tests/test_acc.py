@@ -11,7 +11,7 @@ import pytest
 from ecu.calib.control_config import load_control_config
 from ecu.calib.vehicle import load_vehicle
 from ecu.control.acc import AccMpc
-from ecu.control.mpc import QpStatus
+from ecu.solvers.qp import QpStatus
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = load_control_config(ROOT / "ecu/calib/data/ecu/control.yaml").acc
@@ -33,7 +33,15 @@ def simulate(
     """Point-mass kinematics of host and lead at the ACC's sample time."""
     ts = acc.ts
     sh, sp = 0.0, gap
-    log = {"t": [], "a": [], "vh": [], "gap": [], "vp": [], "status": [], "usable": []}
+    log: dict[str, list] = {
+        "t": [],
+        "a": [],
+        "vh": [],
+        "gap": [],
+        "vp": [],
+        "status": [],
+        "usable": [],
+    }
     for k in range(int(round(seconds / ts))):
         t = k * ts
         ap = lead_accel(t) if vp > 0 else 0.0

@@ -14,12 +14,15 @@ import scipy.linalg
 from ecu.calib.control_config import ControlConfig, load_control_config
 from ecu.calib.loader import ConfigError, from_mapping, load_yaml
 from ecu.calib.vehicle import load_vehicle
+from ecu.control.bicycle_model import bicycle_lateral_model
 from ecu.control.controller import Controller, VehicleState
+from ecu.control.factory import make_controller
+from ecu.control.interface import MpcReference
 from ecu.control.macadam import MacadamPreviewDriver, preview_gain
 from ecu.control.model import ModelParameters, S, rk4_step, steady_state
-from ecu.control.mpc import MpcReference, QpStatus, bicycle_lateral_model, make_controller
 from ecu.planning.plan import Plan, PlanKind
 from ecu.safety.monitor import CommandSource
+from ecu.solvers.qp import QpStatus
 
 ROOT = Path(__file__).resolve().parents[1]
 VEHICLE = load_vehicle(ROOT / "ecu/calib/data/vehicles/e_class_sedan.yaml")
@@ -142,15 +145,15 @@ def test_closed_loop_converges_on_a_lane_offset() -> None:
         np.zeros(xs.size), np.full(xs.size, 20.0),
     )  # fmt: skip
     x = cruise()
-    ys, sources = [], []
+    y_list, sources = [], []
     for _ in range(int(8.0 / TS)):
         out = ctrl.step(_state(x), plan)
         w = np.array([out.steer_wheel_angle_rad, out.wheel_torque_nm])
         for _ in range(20):
             x = rk4_step(x, w, ctrl.params, 1e-3)
-        ys.append(x[S.Y])
+        y_list.append(x[S.Y])
         sources.append(out.source)
-    ys = np.array(ys)
+    ys = np.array(y_list)
     assert all(s == CommandSource.MPC for s in sources)
     assert np.max(ys) < 1.3  # a damped approach
     assert np.max(np.abs(ys[-50:] - 1.0)) < 0.05  # last second within 5 cm

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Any
 
 import clarabel
 import numpy as np
@@ -12,15 +13,13 @@ import scipy.sparse as sp
 
 from ecu.calib.control_config import load_control_config
 from ecu.calib.vehicle import load_vehicle
+from ecu.control.condensed_mpc import CondensedMpcQp
+from ecu.control.factory import make_controller
+from ecu.control.interface import MpcReference
+from ecu.control.linear_mpc import Linear2DofMpc
+from ecu.control.ltv_mpc import LtvMpc
 from ecu.control.model import ModelParameters, S, steady_state
-from ecu.control.mpc import (
-    CondensedMpcQp,
-    Linear2DofMpc,
-    LtvMpc,
-    MpcReference,
-    QpStatus,
-    make_controller,
-)
+from ecu.solvers.qp import QpStatus
 
 ROOT = Path(__file__).resolve().parents[1]
 VEHICLE = load_vehicle(ROOT / "ecu/calib/data/vehicles/e_class_sedan.yaml")
@@ -30,7 +29,7 @@ NP = CONFIG.prediction_horizon
 CONTROLLERS = ["ltv_mpc", "linear_mpc_2dof"]
 
 
-def make(name: str, **changes):
+def make(name, **changes):
     cfg = dataclasses.replace(CONFIG, controller=name, **changes)
     return make_controller(cfg, P)
 
@@ -131,6 +130,7 @@ def test_osqp_solution_agrees_with_clarabel(lateral: float, speed: float) -> Non
     sol = mpc.step(x, ref(lateral, speed), w)
     assert sol.ok
     prob = mpc.qp.last_problem()
+    assert prob is not None
     xs = clarabel_solve(prob)
     u_ref = (xs * prob.scale).reshape(-1, 2)
     assert np.max(np.abs(sol.inputs[:, 0] - u_ref[:, 0])) <= 1e-2
@@ -147,6 +147,7 @@ def test_osqp_tight_settings_agree_with_clarabel_closely() -> None:
     sol = mpc.step(x, ref(-1.5, 24.0), w)
     assert sol.ok
     prob = mpc.qp.last_problem()
+    assert prob is not None
     u_ref = (clarabel_solve(prob) * prob.scale).reshape(-1, 2)
     assert np.max(np.abs(sol.inputs[:, 0] - u_ref[:, 0])) <= 1e-5
     assert np.max(np.abs(sol.inputs[:, 1] - u_ref[:, 1])) <= 1e-2
@@ -162,6 +163,7 @@ def test_results_are_deterministic() -> None:
             sol = mpc.step(x, ref(-0.3 * k, 20.0 + k), w)
             out.append(sol.inputs.copy())
             w = sol.inputs[0]
+            assert sol.predicted_states is not None
             x = sol.predicted_states[1].copy()
             x[[S.X, S.Y, S.PSI]] = [100.0 + 0.4 * (k + 1), -20.0, 0.7]
         runs.append(np.array(out))
@@ -174,11 +176,11 @@ def test_fixed_sparsity_and_in_place_updates() -> None:
     n = qp.n_variables
     assert n == 2 * CONFIG.control_horizon
     x, w = cruise()
-    solver_before = qp._solver
+    solver_before = qp.qp._solver
     a_before = qp._A.nnz
     for lat in (0.0, -1.0, 0.5):
         assert mpc.step(x, ref(lat, 21.0), w).ok
-    assert qp._solver is solver_before  # never rebuilt
+    assert qp.qp._solver is solver_before  # never rebuilt
     assert qp._A.nnz == a_before == n + (2 * n - 2)  # identity + bidiagonal, no drops
     assert qp._p_rows.size == n * (n + 1) // 2  # full upper triangle kept explicitly
 
@@ -231,16 +233,16 @@ def test_ltv_prediction_matches_nonlinear_rollout() -> None:
     sol = mpc.step(x, ref(-1.0, 21.0), w)
     x_loc = x.copy()
     x_loc[[S.X, S.Y, S.PSI]] = 0.0
-    traj = [x_loc]
+    steps = [x_loc]
     for u in mpc.qp.expand(sol.inputs):
-        traj.append(rosenbrock_euler_step(traj[-1], u, P, CONFIG.sample_time_s))
-    traj = np.array(traj)
+        steps.append(rosenbrock_euler_step(steps[-1], u, P, CONFIG.sample_time_s))
+    traj = np.array(steps)
     np.testing.assert_allclose(sol.predicted_outputs[:, 0], traj[1:, S.Y], atol=0.01)
     np.testing.assert_allclose(sol.predicted_outputs[:, 1], traj[1:, S.U], atol=0.01)
 
 
 def test_qp_builder_rejects_bad_configuration() -> None:
-    kw = dict(
+    kw: dict[str, Any] = dict(
         n_inputs=1,
         n_outputs=1,
         prediction_horizon=5,

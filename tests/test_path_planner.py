@@ -165,28 +165,28 @@ def test_obstacle_side_and_corridor():
     assert np.all(lo == pytest.approx(-3.75 + 0.5 * WIDTH + CFG.edge_margin_m))
     assert np.all(hi[s < 40] == pytest.approx(3.75 - 0.5 * WIDTH - CFG.edge_margin_m))
     # an obstacle the host never catches (faster, ahead) does not shrink anything
-    fast = RoadObstacle(station_m=30.0, offset_m=-1.875, speed_mps=30.0)
+    fast = RoadObstacle(station_m=30.0, offset_m=-1.875, length_m=5.0, width_m=1.9, speed_mps=30.0)
     lo2, hi2 = pp.corridor(s, (0, 1), Ld, (fast,), host_station_m=0.0, host_speed_mps=20.0)
     assert np.all(lo2 == lo[0]) and np.all(hi2 == hi[0])
 
 
 def test_occupied_stations_prediction():
-    ob = RoadObstacle(station_m=50.0, offset_m=0.0, length_m=5.0, speed_mps=15.0)
+    ob = RoadObstacle(station_m=50.0, offset_m=0.0, length_m=5.0, width_m=1.9, speed_mps=15.0)
     lo, hi = ob.occupied_stations(0.0, 20.0, 5.0, 5.0)  # catches up at 4x the gap
     assert lo == pytest.approx((50.0 - 10.0) / 0.25) and hi == pytest.approx((50.0 + 10.0) / 0.25)
-    static = RoadObstacle(station_m=50.0, offset_m=0.0)
+    static = RoadObstacle(station_m=50.0, offset_m=0.0, length_m=5.0, width_m=1.9)
     assert static.occupied_stations(0.0, 20.0, 5.0, 5.0) == pytest.approx((40.0, 60.0))
-    alongside = RoadObstacle(station_m=2.0, offset_m=0.0, speed_mps=25.0)
+    alongside = RoadObstacle(station_m=2.0, offset_m=0.0, length_m=5.0, width_m=1.9, speed_mps=25.0)
     lo, hi = alongside.occupied_stations(0.0, 20.0, 5.0, 1.0)
     assert lo < 0.0 and hi == math.inf
     assert (
-        RoadObstacle(station_m=-30.0, offset_m=0.0, speed_mps=10.0).occupied_stations(
-            0.0, 20.0, 5.0, 5.0
-        )
+        RoadObstacle(
+            station_m=-30.0, offset_m=0.0, length_m=5.0, width_m=1.9, speed_mps=10.0
+        ).occupied_stations(0.0, 20.0, 5.0, 5.0)
         is None
     )
     with pytest.raises(ValueError):
-        RoadObstacle(station_m=float("nan"), offset_m=0.0)
+        RoadObstacle(station_m=float("nan"), offset_m=0.0, length_m=5.0, width_m=1.9)
 
 
 def test_blocked_corridor_is_rejected_before_solving_with_flagged_fallback():
@@ -228,18 +228,18 @@ def _reference_qp_solution(pp: PathPlanner, r) -> np.ndarray:
     import clarabel
 
     N = r.stations_m.size
-    qp = pp._qps[N]
+    pq = pp._qps[N]
     Px, q = pp._cost(
-        qp,
+        pq,
         r.stations_m,
         r.stations_m[1] - r.stations_m[0],
         r.reference_m,
         pp.config.weights,
         cell_curvature(pp.road, r.stations_m)[0],
     )
-    P = qp.P.matrix(Px)
-    A = qp.A
-    lo, up = qp.l.copy(), qp.u.copy()
+    P = pq.P.matrix(Px)
+    A = pq.qp.A_matrix()
+    lo, up = pq.qp.l.copy(), pq.qp.u.copy()
     eq = lo == up
     fin_u = ~eq & np.isfinite(up)
     fin_l = ~eq & np.isfinite(lo)

@@ -120,7 +120,7 @@ def test_uneven_point_spacing_gives_a_smooth_acceleration():
         r = planner.plan(ell, 0.0, 1.0, vlim, start_speed_mps=19.0)
         assert r.solved and r.infeasible_start  # 19 -> 17 m/s in 7.4 m: 4.8 m/s²
         check_plan(r, ell, np.zeros(30), np.ones(30), vlim, math.inf, 19.0, jerk_bound=1.0)
-        solvers.add(id(planner._qps[30].solver))
+        solvers.add(id(planner._qps[30].qp.workspace))
     assert len(solvers) == 1
 
 

@@ -18,14 +18,14 @@ does not decelerate further (brake hold). Speed bounds inside the QP (cumulative
 over the horizon) made OSQP hit its iteration limit whenever they were active for many
 steps, so they were left out.
 
-The model is LTI, so the QP's Hessian is constant: the QP builder of :mod:`ecu.control.mpc` is set
-up
-once and only q, l, u change per cycle (no refactorisation). Should the QP not be solved, a
-documented fallback law ``a = clip(-k_d dd + k_v dv)`` is returned and flagged. The solve has
-a fixed iteration budget (``osqp.max_iter``, deterministic, unlike a time limit): with active
-bounds OSQP needs up to ~500 iterations (~6 ms) here, so the budget's last iterate is used when
-its primal residual is small (``osqp.accept_max_iter_residual``) and clamped into the bounds;
-the warm start carries the convergence on to the next cycle.
+The model is LTI, so the QP's Hessian is constant: the QP builder of
+:mod:`ecu.control.condensed_mpc` is set up once and only q, l, u change per cycle (no
+refactorisation). Should the QP not be solved, a documented fallback law ``a = clip(-k_d dd +
+k_v dv)`` is returned and flagged. The solve has a fixed iteration budget (``osqp.max_iter``,
+deterministic, unlike a time limit): with active bounds OSQP needs up to ~500 iterations (~6
+ms) here, so the budget's last iterate is used when its primal residual is small
+(``osqp.accept_max_iter_residual``) and clamped into the bounds; the warm start carries the
+convergence on to the next cycle.
 
 ``d_0`` (``standstill_gap_m``) is a deviation: with the paper's ``d_des = L_v + v tau_d``
 two vehicles of length L_v would stop bumper to bumper.
@@ -38,7 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ecu.calib.control_config import AccConfig
-from ecu.control.mpc import CondensedMpcQp, QpInfo
+from ecu.control.condensed_mpc import CondensedMpcQp
+from ecu.solvers.qp import QpInfo
 
 
 @dataclass(frozen=True)

@@ -27,8 +27,9 @@ import numpy as np
 from ecu.calib.control_config import ControlConfig, load_control_config
 from ecu.calib.vehicle import VehicleCalibration, load_vehicle
 from ecu.control.actuation import Actuation, ActuationFlag
+from ecu.control.factory import make_controller
+from ecu.control.interface import MpcReference, MpcSolution
 from ecu.control.model import N_STATES, ModelParameters, S, discretise
-from ecu.control.mpc import MpcReference, MpcSolution, QpInfo, QpStatus, make_controller
 from ecu.planning.plan import Plan
 from ecu.safety.monitor import (
     CommandSource,
@@ -37,6 +38,7 @@ from ecu.safety.monitor import (
     LocalPath,
     OutputMonitor,
 )
+from ecu.solvers.qp import QpInfo, QpStatus
 
 
 @dataclass(frozen=True)

@@ -19,18 +19,17 @@ time, whole control cycles) and a first-order neuromuscular lag T_L, discretised
 inside the law: the preview time covers it, as in the textbook model.
 
 Implemented here as the textbook method, in the ECU's conventions: the linear model is the
-2-DOF bicycle model of the linear-MPC baseline (:func:`ecu.control.mpc.bicycle_lateral_model`,
-states
-[v, r, ψ, Y] in the vehicle frame of eq. 34 at t, so Y(t) = ψ(t) = 0; input the
-steering-wheel angle; cornering stiffness of eq. 37 at zero slip; the current speed, floored),
-and f is the controller's reference: the plan marched along at the plan speed and
-expressed in the same frame (``MpcReference.lateral_m``, sampled every Ts up to Np Ts ≥ T).
-The speed is held by the linear baseline's P loop (:class:`ecu.control.mpc.SpeedLoop`).
+2-DOF bicycle model of the linear-MPC baseline
+(:func:`ecu.control.bicycle_model.bicycle_lateral_model`, states [v, r, ψ, Y] in the vehicle
+frame of eq. 34 at t, so Y(t) = ψ(t) = 0; input the steering-wheel angle; cornering stiffness
+of eq. 37 at zero slip; the current speed, floored), and f is the controller's reference: the
+plan marched along at the plan speed and expressed in the same frame
+(``MpcReference.lateral_m``, sampled every Ts up to Np Ts ≥ T). The speed is held by the linear
+baseline's P loop (:class:`ecu.control.speed_loop.SpeedLoop`).
 
-Pure numerical code: no I/O, no clock. The output is an :class:`ecu.control.mpc.MpcSolution` like
-the
-MPCs' (``qp`` reports SOLVED with zero iterations; INVALID_PROBLEM when the law is undefined)
-and goes through the same output monitor.
+Pure numerical code: no I/O, no clock. The output is an
+:class:`ecu.control.interface.MpcSolution` like the MPCs' (``qp`` reports SOLVED with zero
+iterations; INVALID_PROBLEM when the law is undefined) and goes through the same output monitor.
 """
 
 from __future__ import annotations
@@ -41,16 +40,11 @@ from collections import deque
 import numpy as np
 
 from ecu.calib.control_config import ControlConfig
+from ecu.control.bicycle_model import bicycle_lateral_model, zoh_expm
+from ecu.control.interface import MpcReference, MpcSolution
 from ecu.control.model import N_STATES, ModelParameters, S
-from ecu.control.mpc import (
-    MpcReference,
-    MpcSolution,
-    QpInfo,
-    QpStatus,
-    SpeedLoop,
-    bicycle_lateral_model,
-    zoh_expm,
-)
+from ecu.control.speed_loop import SpeedLoop
+from ecu.solvers.qp import QpInfo, QpStatus
 
 __all__ = ["MacadamPreviewDriver", "preview_gain"]
 
@@ -86,7 +80,7 @@ def preview_gain(
 
 class MacadamPreviewDriver:
     """MacAdam's optimal preview driver model (module docstring), a trajectory controller
-    with the interface of the MPCs (:class:`ecu.control.mpc.TrajectoryController`)."""
+    with the interface of the MPCs (:class:`ecu.control.interface.TrajectoryController`)."""
 
     def __init__(self, config: ControlConfig, params: ModelParameters) -> None:
         c = config.macadam_preview

@@ -345,11 +345,16 @@ def derivatives(
         return (xdot[0] if single else xdot), None, None
 
     # Chain rule: partials of the axle forces w.r.t. (u, v, r, omega_axle, delta).
+    dfx_dk, dfx_da, dfx_dfz = tyre.dfx_dkappa, tyre.dfx_dalpha, tyre.dfx_dfz
+    dfy_dk, dfy_da, dfy_dfz = tyre.dfy_dkappa, tyre.dfy_dalpha, tyre.dfy_dfz
+    assert dfx_dk is not None and dfx_da is not None and dfx_dfz is not None  # partials=jacobians
+    assert dfy_dk is not None and dfy_da is not None and dfy_dfz is not None
+
     def axle(sl: slice, dk_du, dk_dw, dalpha_du, dalpha_dv, dalpha_dr, dalpha_dd, dfz_du):
         out = {}
         for name, dk, da, dfz in (
-            ("x", tyre.dfx_dkappa[sl], tyre.dfx_dalpha[sl], tyre.dfx_dfz[sl]),
-            ("y", tyre.dfy_dkappa[sl], tyre.dfy_dalpha[sl], tyre.dfy_dfz[sl]),
+            ("x", dfx_dk[sl], dfx_da[sl], dfx_dfz[sl]),
+            ("y", dfy_dk[sl], dfy_da[sl], dfy_dfz[sl]),
         ):
             out[name + "u"] = dk * dk_du + da * dalpha_du + dfz * dfz_du
             out[name + "v"] = da * dalpha_dv
@@ -446,6 +451,7 @@ def discretise(
     Returns ``(x_next, Ad, Bd)``, batched like :func:`derivatives`.
     """
     xdot, A, B = derivatives(x, w, p)
+    assert A is not None and B is not None  # jacobians requested
     eye = np.eye(N_STATES)
     ad = np.linalg.inv(eye - ts * A)
     x_arr = np.asarray(x, dtype=float)
@@ -498,6 +504,7 @@ def steady_state(
     w = np.array([0.0, tw])
     for _ in range(30):
         xdot, A, _ = derivatives(x, w, p)
+        assert A is not None  # jacobians requested
         # solve for omega_f, omega_r so that both wheel accelerations vanish
         J = A[[S.OMEGA_F, S.OMEGA_R]][:, [S.OMEGA_F, S.OMEGA_R]]
         step = np.linalg.solve(J, xdot[[S.OMEGA_F, S.OMEGA_R]])

@@ -67,17 +67,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import osqp
 import scipy.sparse as sp
 
+from ecu.calib.osqp_settings import OsqpSettings
 from ecu.calib.planning_config import PathConfig, PathWeights
 from ecu.calib.road import Road
 from ecu.planning.spline import derivative_systems, natural_spline_matrices
+from ecu.solvers.qp import Blocks, Qp, QpStatus, UpperTriangularPattern
 
 __all__ = ["PathPlanner", "PathResult", "RoadObstacle", "cell_curvature", "path_geometry"]
 
-_SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
-_SOLVED_INACCURATE = int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 _SLACK_UNIT_M = 0.01
 """Unit of the corridor slack variables (cm): their cost gradient is then O(1) like the
 other terms' (in m the penalty's 150 set the scale of OSQP's relative tolerance: the straight
@@ -90,8 +89,8 @@ class RoadObstacle:
 
     station_m: float
     offset_m: float
-    length_m: float = 5.0
-    width_m: float = 1.9
+    length_m: float
+    width_m: float
     speed_mps: float = 0.0
     object_id: int = 0
 
@@ -188,43 +187,19 @@ def cell_curvature(road: Road, stations_m: np.ndarray) -> tuple[np.ndarray, np.n
 
 
 def _shift(
-    v: np.ndarray, blocks: tuple[tuple[int, bool], ...], old_s: np.ndarray, new_s: np.ndarray
+    v: np.ndarray, blocks: Blocks, n_grid: int, old_s: np.ndarray, new_s: np.ndarray
 ) -> np.ndarray:
-    """Blocks of ``v`` on the grid ``old_s`` interpolated to ``new_s`` (others copied)."""
-    out, i = [], 0
-    for size, on_grid in blocks:
-        seg = v[i : i + size]
-        out.append(np.interp(new_s, old_s, seg) if on_grid else seg)
-        i += size
+    """Blocks of ``v`` on the grid ``old_s`` (those of ``n_grid`` entries) interpolated to
+    ``new_s``, the others copied."""
+    out = []
+    for name in blocks:
+        seg = v[blocks[name]]
+        out.append(np.interp(new_s, old_s, seg) if seg.size == n_grid else seg)
     return np.concatenate(out)
 
 
-class _FixedPattern:
-    """An upper-triangular CSC matrix whose sparsity never changes; values set by blocks."""
-
-    def __init__(self, shape: tuple[int, int], rows: np.ndarray, cols: np.ndarray) -> None:
-        order = np.lexsort((rows, cols))
-        self.rows, self.cols = rows[order], cols[order]
-        if np.any((np.diff(self.cols) == 0) & (np.diff(self.rows) == 0)):
-            raise ValueError("duplicate entries in a fixed pattern")
-        self.inverse = np.empty_like(order)
-        self.inverse[order] = np.arange(order.size)
-        indptr = np.zeros(shape[1] + 1, dtype=np.int64)
-        np.add.at(indptr, self.cols + 1, 1)
-        self.indptr = np.cumsum(indptr)
-        self.shape = shape
-
-    def data(self, values_in_entry_order: np.ndarray) -> np.ndarray:
-        out = np.empty(values_in_entry_order.size)
-        out[self.inverse] = values_in_entry_order
-        return out
-
-    def matrix(self, data: np.ndarray) -> sp.csc_matrix:
-        return sp.csc_matrix((data.copy(), self.rows.copy(), self.indptr.copy()), shape=self.shape)
-
-
 class _PathQp:
-    """OSQP problem for one grid size N = n + 1 (set up once, then updated in place).
+    """The path QP for one grid size N = n + 1 (set up once, then updated in place).
 
     Variables x = [L (N), D (N), m (N), tau (1), e (N)]; constraint rows, in this order:
     hard bounds on L (N; row 0 pins L_0), M D = 3 N L (N), T m = R L (N), the two slope
@@ -232,14 +207,24 @@ class _PathQp:
     (2N), and e >= 0 (N).
     """
 
-    def __init__(self, N: int, settings: dict) -> None:
+    def __init__(self, N: int, settings: OsqpSettings) -> None:
         self.N = N
         iN = np.arange(N)
         nv = 4 * N + 1
+        cols = Blocks()
+        for name, size in (("L", N), ("D", N), ("m", N), ("tau", 1), ("e", N)):
+            cols.add(name, size)
+        rows = Blocks()
+        for name, size in (
+            ("hard", N), ("slope_system", N), ("curvature_system", N),
+            ("terminal_heading", 1), ("start_heading", 1), ("peak_upper", N), ("peak_lower", N),
+            ("corridor_lower", N), ("corridor_upper", N), ("slack", N),
+        ):  # fmt: skip
+            rows.add(name, size)
         # P pattern: LL tridiagonal (upper), Lm and mm diagonals, tau (entry order of _cost)
-        rows = np.concatenate((iN, iN[:-1], iN, 2 * N + iN, [3 * N], 3 * N + 1 + iN))
-        cols = np.concatenate((iN, iN[1:], 2 * N + iN, 2 * N + iN, [3 * N], 3 * N + 1 + iN))
-        self.P = _FixedPattern((nv, nv), rows, cols)
+        p_rows = np.concatenate((iN, iN[:-1], iN, 2 * N + iN, [3 * N], 3 * N + 1 + iN))
+        p_cols = np.concatenate((iN, iN[1:], 2 * N + iN, 2 * N + iN, [3 * N], 3 * N + 1 + iN))
+        self.P = UpperTriangularPattern((nv, nv), p_rows, p_cols)
         sysm = derivative_systems(N, 1.0)  # t-parametrised (paper's G, H): constant matrices
         eye = sp.identity(N, format="csc")
         zero = sp.csc_matrix((N, N))
@@ -247,7 +232,7 @@ class _PathQp:
         slopes = sp.csc_matrix(([1.0, 1.0], ([0, 1], [2 * N - 1, N])), shape=(2, nv))
         # peak rows: |m_i + κ̄_i Δs²| <= tau  ->  m_i - tau <= -κ̄Δs²,  m_i + tau >= -κ̄Δs²
         one = sp.csc_matrix(np.ones((N, 1)))
-        self.A = sp.vstack(
+        A = sp.vstack(
             [
                 sp.hstack([eye, zero, zero, col0, zero]),  # hard: Dr_h <= L <= Dl_h
                 sp.hstack([-sysm.N1, sysm.M, zero, col0, zero]),  # M D = 3 N L   (eq. A10)
@@ -261,21 +246,12 @@ class _PathQp:
             ],
             format="csc",
         )
-        self.A.sort_indices()
-        # row blocks as (length, on the grid?) for shifting the warm start
-        self.row_blocks = ((N, True),) * 3 + ((2, False),) + ((N, True),) * 5
-        self.col_blocks = ((N, True),) * 3 + ((1, False), (N, True))
-        self.n_rows = 8 * N + 2
-        self.r_soft = 5 * N + 2
-        self.nv = nv
-        self.l = np.zeros(self.n_rows)
-        self.u = np.zeros(self.n_rows)
-        self.solver = osqp.OSQP()
+        A.sort_indices()
         init = np.concatenate(
             (np.ones(N), np.zeros(N - 1), np.zeros(N), np.ones(N), [1.0], np.ones(N))
         )
         p0 = self.P.matrix(self.P.data(init))  # PSD placeholder with the full pattern
-        self.solver.setup(p0, np.zeros(nv), self.A, self.l, self.u, **settings)
+        self.qp = Qp(p0, A, settings, rows=rows, cols=cols)
         self.prev_stations: np.ndarray | None = None
         self.prev_x: np.ndarray | None = None
         self.prev_y: np.ndarray | None = None
@@ -294,7 +270,7 @@ class PathPlanner:
         self.vehicle_width_m = vehicle_width_m
         self.vehicle_length_m = vehicle_length_m
         self._qps: dict[int, _PathQp] = {}
-        self._settings = config.osqp.as_kwargs()
+        self._settings = config.osqp
 
     # ---- grid and bounds -----------------------------------------------------------------
     def stations(self, start_station_m: float) -> np.ndarray:
@@ -477,53 +453,53 @@ class PathPlanner:
         bad = np.flatnonzero((lo > hi + 1e-9) | (hard_lo > hard_hi + 1e-9))
         if bad.size:
             return self._fallback(s, Ld, lo, hi, L0, "bounds_infeasible", float(s[bad[0]]))
-        qp = self._qps.get(N)
-        if qp is None:
-            qp = self._qps[N] = _PathQp(N, self._settings)
-        Px, q = self._cost(qp, s, ds, Ld, weights or self.config.weights, kbar)
-        qp.l[:N], qp.u[:N] = hard_lo, hard_hi
-        qp.l[0] = qp.u[0] = L0
-        qp.l[N : 3 * N], qp.u[N : 3 * N] = 0.0, 0.0
+        pq = self._qps.get(N)
+        if pq is None:
+            pq = self._qps[N] = _PathQp(N, self._settings)
+        qp = pq.qp
+        Px, q = self._cost(pq, s, ds, Ld, weights or self.config.weights, kbar)
+        qp.set_bounds("hard", hard_lo, hard_hi)
+        qp.fix("hard", L0, at=0)
+        qp.fix("slope_system", 0.0)
+        qp.fix("curvature_system", 0.0)
         m0 = ddL0 * ds * ds  # t-parametrised second derivative at the start
-        qp.l[2 * N] = qp.u[2 * N] = m0  # T row 0: m_0 = m0
-        qp.l[N] = qp.u[N] = -0.5 * m0  # M row 0: 2 D_0 + D_1 - 3 (L_1 - L_0) = -m_0 / 2
+        qp.fix("curvature_system", m0, at=0)  # T row 0: m_0 = m0
+        qp.fix("slope_system", -0.5 * m0, at=0)  # M row 0: 2 D_0 + D_1 - 3 (L_1 - L_0) = -m_0/2
         if self.config.pin_terminal_heading:  # end parallel to the reference: the path
-            qp.l[3 * N] = qp.u[3 * N] = Ld[-1] - Ld[-2]  # must complete the road's turn
+            qp.fix("terminal_heading", Ld[-1] - Ld[-2])  # must complete the road's turn
         else:
-            qp.l[3 * N], qp.u[3 * N] = -np.inf, np.inf
+            qp.set_bounds("terminal_heading", -np.inf, np.inf)
         if self.config.pin_heading:
-            qp.l[3 * N + 1] = qp.u[3 * N + 1] = dL0 * ds
+            qp.fix("start_heading", dL0 * ds)
         else:
-            qp.l[3 * N + 1], qp.u[3 * N + 1] = -np.inf, np.inf
+            qp.set_bounds("start_heading", -np.inf, np.inf)
         kb = kbar * ds * ds
-        r0 = 3 * N + 2
-        qp.l[r0 : r0 + N], qp.u[r0 : r0 + N] = -np.inf, -kb
-        qp.l[r0 + N : r0 + 2 * N], qp.u[r0 + N : r0 + 2 * N] = -kb, np.inf
-        r1 = qp.r_soft
-        qp.l[r1 : r1 + N], qp.u[r1 : r1 + N] = lo, np.inf
-        qp.l[r1 + N : r1 + 2 * N], qp.u[r1 + N : r1 + 2 * N] = -np.inf, hi
-        qp.l[r1 + 2 * N :], qp.u[r1 + 2 * N :] = 0.0, np.inf
-        qp.solver.update(Px=Px, q=q, l=qp.l, u=qp.u)
-        self._warm_start(qp, s)
-        res = qp.solver.solve(raise_error=False)
-        status = int(res.info.status_val)
-        x = np.asarray(res.x)
-        ok = status in (_SOLVED, _SOLVED_INACCURATE) and np.all(np.isfinite(x))
+        qp.set_bounds("peak_upper", -np.inf, -kb)
+        qp.set_bounds("peak_lower", -kb, np.inf)
+        qp.set_bounds("corridor_lower", lo, np.inf)
+        qp.set_bounds("corridor_upper", -np.inf, hi)
+        qp.set_bounds("slack", 0.0, np.inf)
+        qp.set_P(Px)
+        qp.q[:] = q
+        warm_x, warm_y = self._warm_start(pq, s)
+        sol = qp.solve(warm_x, warm_y)
+        x = sol.x
+        ok = sol.status in (QpStatus.SOLVED, QpStatus.SOLVED_INACCURATE)
         if ok:
-            L = x[:N]
+            L = qp.variables(x, "L")
             viol = max(float(np.max(hard_lo - L)), float(np.max(L - hard_hi)), 0.0)
-            ok = viol < 1e-3 if status == _SOLVED else viol < 1e-4
+            ok = viol < 1e-3 if sol.status == QpStatus.SOLVED else viol < 1e-4
         if not ok:
-            qp.prev_stations = None
-            return self._fallback(s, Ld, lo, hi, L0, f"osqp_{res.info.status}", math.nan)
-        qp.prev_stations, qp.prev_x, qp.prev_y = s.copy(), x.copy(), np.asarray(res.y).copy()
-        L = np.clip(x[:N], hard_lo, hard_hi)
-        dL = x[N : 2 * N] / ds
-        ddL = x[2 * N : 3 * N] / ds**2
+            pq.prev_stations = None
+            return self._fallback(s, Ld, lo, hi, L0, f"osqp_{sol.status_text}", math.nan)
+        pq.prev_stations, pq.prev_x, pq.prev_y = s.copy(), x, sol.y
+        L = np.clip(qp.variables(x, "L"), hard_lo, hard_hi)
+        dL = qp.variables(x, "D") / ds
+        ddL = qp.variables(x, "m") / ds**2
         outside = max(float(np.max(lo - L)), float(np.max(L - hi)), 0.0)
         return self._result(
-            s, L, dL, ddL, lo, hi, Ld, solved=True, status=str(res.info.status),
-            iterations=int(res.info.iter), solve_time_s=float(res.info.run_time),
+            s, L, dL, ddL, lo, hi, Ld, solved=True, status=sol.status_text,
+            iterations=sol.iterations, solve_time_s=sol.run_time_s,
             corridor_violation_m=outside,
         )  # fmt: skip
 
@@ -595,13 +571,14 @@ class PathPlanner:
         qe = np.full(N, self.config.corridor_violation_weight * ds * _SLACK_UNIT_M)
         return qp.P.data(vals), np.concatenate((qL, qd, qm, [0.0], qe))
 
-    def _warm_start(self, qp: _PathQp, s: np.ndarray) -> None:
-        """Previous solution (primal and dual) shifted to the new stations."""
-        if qp.prev_stations is None:
-            return
-        qp.solver.warm_start(
-            x=_shift(qp.prev_x, qp.col_blocks, qp.prev_stations, s),
-            y=_shift(qp.prev_y, qp.row_blocks, qp.prev_stations, s),
+    @staticmethod
+    def _warm_start(pq: _PathQp, s: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Previous solution (primal and dual) shifted to the new stations (None: none)."""
+        if pq.prev_stations is None or pq.prev_x is None or pq.prev_y is None:
+            return None, None
+        return (
+            _shift(pq.prev_x, pq.qp.cols, pq.N, pq.prev_stations, s),
+            _shift(pq.prev_y, pq.qp.rows, pq.N, pq.prev_stations, s),
         )
 
     def _fallback(

@@ -45,16 +45,15 @@ from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
-import osqp
 import scipy.sparse as sp
 
+from ecu.calib.osqp_settings import OsqpSettings
 from ecu.calib.planning_config import SpeedConfig
 from ecu.planning.spline import second_derivative_bands, second_derivative_system, tridiagonal
+from ecu.solvers.qp import Blocks, Qp, QpStatus
 
 __all__ = ["SpeedPlanner", "SpeedResult", "speed_envelope"]
 
-_SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
-_SOLVED_INACCURATE = int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 Method = Literal["envelope_qp", "envelope", "socp_clarabel"]
 
 
@@ -155,19 +154,28 @@ def _cost_weights(
 
 
 class _SpeedQp:
-    """OSQP workspace for one point count: set up once, then updated in place.
+    """The speed QP for one point count: set up on the first plan, then updated in place.
 
     Variables x = (b, m), m the natural-spline second derivative of b on the plan's own
     (unevenly spaced) arc lengths. Only values change between plans: q, l, u always, P's
     diagonal and the spline rows of A when the intervals change (OSQP then refactorises).
+    Rows: ``b`` bounds (N, b_0 pinned), ``accel`` (N - 1: 2Δℓ a_i), ``spline`` (N: T m = R b).
     """
 
-    def __init__(self, N: int, settings: dict) -> None:
+    def __init__(self, N: int, settings: OsqpSettings) -> None:
         self.N = N
+        self.rows = Blocks()
+        self.rows.add("b", N)
+        self.rows.add("accel", N - 1)
+        self.rows.add("spline", N)
+        self.cols = Blocks()
+        self.cols.add("b", N)
+        self.cols.add("m", N)
         unit = np.ones(N - 1)
         t, r = second_derivative_bands(unit)
         eye = sp.identity(N, format="csc")
-        diff = sp.diags([-np.ones(N - 1), np.ones(N - 1)], [0, 1], shape=(N - 1, N), format="csc")
+        # scipy-stubs: a list of 1-D arrays (the diagonals) is valid input but matches no overload
+        diff = sp.diags([-np.ones(N - 1), np.ones(N - 1)], [0, 1], shape=(N - 1, N), format="csc")  # type: ignore[call-overload]
         spline = _spline_rows(t, r)
         self.A = sp.vstack(
             [
@@ -192,42 +200,39 @@ class _SpeedQp:
             raise AssertionError("speed QP: the spline rows' layout in A is not as expected")
         self.m = self.A.shape[0]
         self.l = np.zeros(self.m)
+        """The working bounds (filled before the set-up, then the Qp's own vectors)."""
         self.u = np.zeros(self.m)
         self.settings = settings
-        self.solver: osqp.OSQP | None = None
+        self.qp: Qp | None = None
         self.intervals: np.ndarray | None = None  # Δℓ / Δs̄ of the current A
         self.diag: np.ndarray | None = None
         self.p_b = np.zeros(N)
         self.prev_x: np.ndarray | None = None
         self.prev_y: np.ndarray | None = None
 
-    def update_problem(
-        self, h: np.ndarray, w_track: float, w_jerk: float, v_ref: float
-    ) -> dict[str, np.ndarray]:
-        """P and A for the intervals ``h``: set up the first time, later the changed values.
-
-        Returns the keyword arguments for ``solver.update`` (empty when nothing changed).
-        """
+    def update_problem(self, h: np.ndarray, w_track: float, w_jerk: float, v_ref: float) -> Qp:
+        """P and A for the intervals ``h``: set up the first time (with the bounds filled so
+        far), later the changed values staged in place. Returns the QP."""
         p_b, p_m, ds = _cost_weights(h, w_track, w_jerk, v_ref)
         diag = np.concatenate((p_b, p_m))
         ratio = h / ds
         self.p_b = p_b
-        changes: dict[str, np.ndarray] = {}
         if self.intervals is None or not np.array_equal(ratio, self.intervals):
-            self.A.data[self._spline_at] = _flat_bands(*second_derivative_bands(ratio))[
-                self._band_of
-            ]
-            changes["Ax"] = self.A.data
+            spline = _flat_bands(*second_derivative_bands(ratio))[self._band_of]
+            self.A.data[self._spline_at] = spline
+            if self.qp is not None:
+                self.qp.set_A(spline, at=self._spline_at)
             self.intervals = ratio
         if self.diag is None or not np.array_equal(diag, self.diag):
-            changes["Px"] = diag
+            if self.qp is not None:
+                self.qp.set_P(diag)
             self.diag = diag
-        if self.solver is None:
-            self.solver = osqp.OSQP()
+        if self.qp is None:
             P = sp.diags(diag, format="csc")
-            self.solver.setup(P, np.zeros(2 * self.N), self.A, self.l, self.u, **self.settings)
-            return {}
-        return changes
+            self.qp = Qp(
+                P, self.A, self.settings, l=self.l, u=self.u, rows=self.rows, cols=self.cols
+            )
+        return self.qp
 
 
 def _flat_bands(t: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -257,14 +262,14 @@ class SpeedPlanner:
         self.g = gravity_mps2
         self.method = method
         self._qps: dict[int, _SpeedQp] = {}
-        self._settings = config.osqp.as_kwargs()
+        self._settings = config.osqp
 
     def limits(
         self,
         arc_length_m: np.ndarray,
         curvature_1pm: np.ndarray,
-        friction: np.ndarray,
-        speed_limit_mps: np.ndarray,
+        friction: np.ndarray | float,
+        speed_limit_mps: np.ndarray | float,
         speed_cap_mps: np.ndarray | float,
         lateral_accel_max_mps2: float | None,
     ) -> tuple[np.ndarray, _Limits, np.ndarray]:
@@ -380,9 +385,9 @@ class SpeedPlanner:
     def _qp(self, b0, ell, env, lim, env_v, cap_v, a_start=None) -> SpeedResult:
         N = ell.size
         cfg = self.config
-        qp = self._qps.get(N)
-        if qp is None:
-            qp = self._qps[N] = _SpeedQp(N, self._settings)
+        sq = self._qps.get(N)
+        if sq is None:
+            sq = self._qps[N] = _SpeedQp(N, self._settings)
         h = np.asarray(lim.h)
         up, dn = self._accel_bounds(env, lim)
         # the envelope satisfies these bounds by construction (checked: guards the QP)
@@ -390,39 +395,38 @@ class SpeedPlanner:
         if np.any(a_env > up + 1e-6) or np.any(a_env < -dn - 1e-6):
             return self._result(env, ell, env_v, cap_v, False, True, False, "envelope_check", "qp")
         vmin2 = cfg.speed_min_mps**2
-        qp.l[:N] = np.minimum(vmin2, env)
-        qp.u[:N] = env
-        qp.l[0] = qp.u[0] = b0
-        qp.l[N : 2 * N - 1] = -2.0 * h * dn
-        qp.u[N : 2 * N - 1] = 2.0 * h * up
-        qp.l[2 * N - 1 :] = qp.u[2 * N - 1 :] = 0.0
-        changes = qp.update_problem(
+        rb, ra, rs = sq.rows["b"], sq.rows["accel"], sq.rows["spline"]
+        l, u = sq.l, sq.u  # noqa: E741 - OSQP's names
+        l[rb] = np.minimum(vmin2, env)
+        u[rb] = env
+        l[rb.start] = u[rb.start] = b0  # pinned: the host's own speed
+        l[ra] = -2.0 * h * dn
+        u[ra] = 2.0 * h * up
+        l[rs] = u[rs] = 0.0
+        qp = sq.update_problem(
             h, cfg.weights.speed_tracking, cfg.weights.jerk, cfg.reference_speed_mps
         )
-        q = np.concatenate((-qp.p_b * env, np.zeros(N)))
+        q = np.concatenate((-sq.p_b * env, np.zeros(N)))
         if a_start is not None and math.isfinite(a_start):
             # stitching: the first interval continues the previous plan's acceleration
             # (b_1 pinned), clipped into what the bounds allow
             lo1 = max(qp.l[1], b0 - 2.0 * h[0] * dn[0])
             hi1 = min(env[1], b0 + 2.0 * h[0] * up[0])
             if lo1 <= hi1:
-                qp.l[1] = qp.u[1] = min(max(b0 + 2.0 * h[0] * a_start, lo1), hi1)
-        qp.solver.update(q=q, l=qp.l, u=qp.u, **changes)
-        if qp.prev_x is not None:
-            qp.solver.warm_start(x=qp.prev_x, y=qp.prev_y)
-        res = qp.solver.solve(raise_error=False)
-        status = int(res.info.status_val)
-        x = np.asarray(res.x)
-        if status not in (_SOLVED, _SOLVED_INACCURATE) or not np.all(np.isfinite(x)):
-            qp.prev_x = None
+                qp.fix("b", min(max(b0 + 2.0 * h[0] * a_start, lo1), hi1), at=1)
+        qp.q[:] = q
+        sol = qp.solve(sq.prev_x, sq.prev_y) if sq.prev_x is not None else qp.solve()
+        x = sol.x
+        if sol.status not in (QpStatus.SOLVED, QpStatus.SOLVED_INACCURATE):
+            sq.prev_x = None
             r = self._result(env, ell, env_v, cap_v, False, True, False, "osqp_fail", "qp")
-            return _with_status(r, f"osqp_{res.info.status}")
-        qp.prev_x, qp.prev_y = x.copy(), np.asarray(res.y).copy()
-        b = np.clip(x[:N], qp.l[:N], env)
+            return _with_status(r, f"osqp_{sol.status_text}")
+        sq.prev_x, sq.prev_y = x, sol.y
+        b = np.clip(qp.variables(x, "b"), qp.l[rb], env)
         b[0] = b0
         b = self._repair(b, h, up, dn)
-        out = self._result(b, ell, env_v, cap_v, True, False, False, str(res.info.status), "qp")
-        return _with_solver(out, int(res.info.iter), float(res.info.run_time))
+        out = self._result(b, ell, env_v, cap_v, True, False, False, sol.status_text, "qp")
+        return _with_solver(out, sol.iterations, sol.run_time_s)
 
     @staticmethod
     def _repair(b: np.ndarray, h: np.ndarray, up: np.ndarray, dn: np.ndarray) -> np.ndarray:
@@ -470,7 +474,8 @@ class SpeedPlanner:
         r = np.asarray(lim.r)
         T, R = second_derivative_system(h / ds)
         zN = sp.csc_matrix((N, N))
-        diff = sp.diags([-np.ones(N - 1), np.ones(N - 1)], [0, 1], shape=(N - 1, N))
+        ones = np.ones(N - 1)
+        diff: sp.dia_matrix = sp.diags(np.vstack((-ones, ones)), [0, 1], shape=(N - 1, N))
         acc = sp.diags(1.0 / (2.0 * h)) @ diff  # a_i as rows
         z1 = sp.csc_matrix((N - 1, N))
         eq = sp.vstack([sp.hstack([-R, T]), sp.hstack([sp.eye(1, N), sp.csc_matrix((1, N))])])

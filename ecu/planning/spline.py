@@ -78,12 +78,13 @@ def derivative_systems(n_points: int, spacing_m: float = 1.0) -> SplineSystems:
     # eq. A10: rows [2 1], [1 4 1] ..., [1 2];  right side 3 (y1-y0), 3 (y_{i+1} - y_{i-1}), ...
     main = np.full(k, 4.0)
     main[[0, -1]] = 2.0
-    M = sp.diags([np.ones(k - 1), main, np.ones(k - 1)], [-1, 0, 1], format="csc")
+    # scipy-stubs: a list of 1-D arrays (the diagonals) is valid input but matches no overload
+    M = sp.diags([np.ones(k - 1), main, np.ones(k - 1)], [-1, 0, 1], format="csc")  # type: ignore[call-overload]
     sub = -np.ones(k - 1)
     sup = np.ones(k - 1)
     diag = np.zeros(k)
     diag[0], diag[-1] = -1.0, 1.0
-    N1 = sp.diags([sub, diag, sup], [-1, 0, 1], format="csc") * (3.0 / h)
+    N1 = sp.diags([sub, diag, sup], [-1, 0, 1], format="csc") * (3.0 / h)  # type: ignore[call-overload]
     # second derivatives (eq. A12 with the natural ends m_0 = m_n = 0 of A9): the uneven-knot
     # relation with equal intervals, the same rows
     T, R = second_derivative_system(np.full(k - 1, h))
