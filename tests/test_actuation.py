@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ecu.calib.bundled import load_default_control_config
 from ecu.calib.control_config import ActuationConfig
 from ecu.calib.vehicle import load_vehicle
 from ecu.control.actuation import RPM_PER_RADPS, Actuation, ActuationFlag, ThrottleMap
@@ -19,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 VEHICLE = load_vehicle(ROOT / "ecu/calib/data/vehicles/e_class_sedan.yaml")
 PT = VEHICLE.powertrain
 MAP = ThrottleMap(PT.engine.map)
-ACT = Actuation(VEHICLE, ActuationConfig())
+ACT = Actuation(VEHICLE, load_default_control_config().actuation)
 PAPER = Actuation(VEHICLE, ActuationConfig(engine_drag_compensation=False))
 TAU = VEHICLE.brakes.front_share
 

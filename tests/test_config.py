@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
+import typing
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -11,11 +13,14 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from ecu.calib import bundled
+from ecu.calib.control_config import ControlConfig, load_control_config
+from ecu.calib.ecu_config import EcuConfig, load_ecu_config
 from ecu.calib.loader import ConfigError, from_mapping, load_yaml, rng
+from ecu.calib.planning_config import PlanningConfig, load_planning_config
 from ecu.calib.vehicle import load_vehicle
-from tests.conftest import REPO
 
-VEHICLE = REPO / "ecu" / "calib" / "data" / "vehicles" / "e_class_sedan.yaml"
+VEHICLE = bundled.default_vehicle_file()
 
 
 @dataclass(frozen=True)
@@ -106,7 +111,9 @@ BASE = yaml.safe_load(VEHICLE.read_text())
 LEAVES = [p for p in _paths(BASE) if p and p[0] != "plant"]
 
 
-@settings(max_examples=200, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(
     st.sampled_from(LEAVES),
     st.one_of(st.none(), st.text(max_size=5), st.floats(), st.integers(), st.lists(st.floats())),
@@ -123,3 +130,130 @@ def test_fuzzed_vehicle_file_gives_config_error_or_loads(tmp_path_factory, path,
         load_vehicle(p)
     except ConfigError as exc:
         assert str(p) in str(exc)
+
+
+# ---------------------------------------------------------------- one calibration source
+OPTIONAL = {
+    "EcuConfig.source_dir",  # set by the loader, not a key
+    "LoopParams.sched_fifo_priority",  # None: the default scheduler
+    "LoopParams.stall_trace_s",  # None: no stall traces
+    "PathConfig.lane_change_weights",  # None: the lane-keeping weights
+}
+"""The only calibration fields with a code default, each with a documented None."""
+
+
+def _schema_fields(cls: type, path: str = ""):
+    """(dotted path, owner class, field) of every field of a schema, nested ones too."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        p = f"{path}.{f.name}" if path else f.name
+        yield p, cls, f
+        for t in (hints[f.name], *typing.get_args(hints[f.name])):
+            if isinstance(t, type) and dataclasses.is_dataclass(t):
+                yield from _schema_fields(t, p)
+
+
+SCHEMAS = [EcuConfig, ControlConfig, PlanningConfig]
+
+
+@pytest.mark.parametrize("schema", SCHEMAS, ids=lambda c: c.__name__)
+def test_calibration_fields_have_no_code_default(schema):
+    defaulted = sorted(
+        f"{owner.__name__}.{f.name}"
+        for _, owner, f in _schema_fields(schema)
+        if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+    )
+    assert set(defaulted) <= OPTIONAL, set(defaulted) - OPTIONAL
+    for name in defaulted:  # the optional ones default to None (or '' for the loader's own)
+        owner, _, attr = name.partition(".")
+        f = next(f for _, o, f in _schema_fields(schema) if o.__name__ == owner and f.name == attr)
+        assert f.default in (None, ""), name
+
+
+def _leaves(node, prefix=()):
+    if isinstance(node, dict) and node:
+        for k, v in node.items():
+            yield from _leaves(v, (*prefix, k))
+    else:
+        yield prefix
+
+
+ECU_DIR = bundled.data_dir() / "ecu"
+FILES = [
+    ("ecu.yaml", load_ecu_config, None),
+    ("control.yaml", load_control_config, None),
+    ("planning.yaml", load_planning_config, "planning"),
+]
+
+
+@pytest.mark.parametrize(("name", "loader", "top"), FILES, ids=[f[0] for f in FILES])
+def test_a_missing_key_is_one_line_naming_file_and_field(tmp_path, name, loader, top):
+    """Every leaf of the shipped file is needed (no code default stands in for it) but the
+    documented optional ones; deleting it is one line naming the file and the dotted field."""
+    base = yaml.safe_load((ECU_DIR / name).read_text())
+    optional = {"loop.sched_fifo_priority", "loop.stall_trace_s"}
+    checked = 0
+    for leaf in _leaves(base[top] if top else base):
+        dotted = ".".join(map(str, leaf))
+        if dotted in optional or dotted.startswith("supervision.messages.") or "osqp" in leaf:
+            continue
+        data = copy.deepcopy(base)
+        node = data[top] if top else data
+        for k in leaf[:-1]:
+            node = node[k]
+        del node[leaf[-1]]
+        for other in ("control.yaml", "planning.yaml"):
+            (tmp_path / other).write_text((ECU_DIR / other).read_text())
+        p = tmp_path / name
+        p.write_text(yaml.safe_dump(data))
+        with pytest.raises(ConfigError) as info:
+            loader(p)
+        msg = str(info.value)
+        field_path = f"{top}.{dotted}" if top else dotted
+        assert msg == f"{p}: {field_path}: required key is missing", msg
+        checked += 1
+    assert checked > 30
+
+
+def test_the_yaml_sets_every_solver_setting():
+    """The OSQP settings keep code defaults in ecu.solvers: the YAML must not rely on them."""
+    n_settings = len(dataclasses.fields(bundled.load_default_control_config().osqp))
+    control = yaml.safe_load((ECU_DIR / "control.yaml").read_text())
+    planning = yaml.safe_load((ECU_DIR / "planning.yaml").read_text())["planning"]
+    for where, section in [
+        ("control.osqp", control["osqp"]),
+        ("control.acc.osqp", control["acc"]["osqp"]),
+        ("planning.path.osqp", planning["path"]["osqp"]),
+        ("planning.speed.osqp", planning["speed"]["osqp"]),
+    ]:
+        assert len(section) == n_settings, where
+
+
+def test_the_shipped_values_the_product_runs():
+    """Values whose old code defaults differed from the YAML (issue #20): the YAML wins."""
+    ecu = bundled.load_default_ecu_config()
+    planning = bundled.load_default_planning_config()
+    assert ecu.tactical.prepare_headway_s == 2.6
+    assert planning.path.edge_margin_m == 0.3
+    assert planning.lane_change.max_distance_m == 100.0
+    assert (ecu.objects.length_m, ecu.objects.width_m) == (4.8, 1.9)
+
+
+def test_bundled_files_are_package_data():
+    assert bundled.default_ecu_config_file() == bundled.data_dir() / "ecu" / "ecu.yaml"
+    assert bundled.bundled_map("t4_straight").is_file()
+    assert "t4_straight" in bundled.bundled_names("maps")
+    assert bundled.default_vehicle_file().name == "e_class_sedan.yaml"
+    with pytest.raises(FileNotFoundError, match="t4_straight"):
+        bundled.bundled_map("nope")
+    assert bundled.load_bundled_map("t4_straight").length_m > 0
+    assert bundled.load_default_vehicle().chassis.length_m > 0
+
+
+def test_source_dir_is_the_loaders_not_the_files(tmp_path):
+    for other in ("control.yaml", "planning.yaml"):
+        (tmp_path / other).write_text((ECU_DIR / other).read_text())
+    p = tmp_path / "ecu.yaml"
+    p.write_text((ECU_DIR / "ecu.yaml").read_text() + "source_dir: /elsewhere\n")
+    with pytest.raises(ConfigError, match="source_dir: set by the loader"):
+        load_ecu_config(p)

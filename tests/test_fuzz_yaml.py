@@ -26,6 +26,7 @@ import yaml
 from hypothesis import given
 from hypothesis import strategies as st
 
+from ecu.calib import bundled
 from ecu.calib.control_config import load_control_config
 from ecu.calib.ecu_config import load_ecu_config
 from ecu.calib.loader import ConfigError
@@ -36,9 +37,6 @@ from hil_tests.checks import parse_sections
 from plant_sim.plant_config import load_plant
 from plant_sim.scenario import load_scenario
 from tests.fuzz_support import fuzz_settings, scratch_dir
-
-REPO = Path(__file__).resolve().parents[1]
-
 
 # --------------------------------------------------------------------------------------------
 # the bundled files and their loaders
@@ -68,8 +66,8 @@ class Target:
 
 
 def _targets() -> list[Target]:
-    vehicle = REPO / "ecu/calib/data/vehicles/e_class_sedan.yaml"
-    ecu_dir = REPO / "ecu/calib/data/ecu"
+    vehicle = bundled.default_vehicle_file()
+    ecu_dir = bundled.data_dir() / "ecu"
     out = [
         Target("vehicle", load_vehicle, vehicle.read_text()),
         Target("plant", load_plant, vehicle.read_text()),
@@ -77,9 +75,9 @@ def _targets() -> list[Target]:
         Target("control", load_control_config, (ecu_dir / "control.yaml").read_text()),
         Target("planning", load_planning_config, (ecu_dir / "planning.yaml").read_text()),
     ]
-    for p in sorted((REPO / "ecu/calib/data/maps").glob("*.yaml")):
+    for p in sorted((bundled.data_dir() / "maps").glob("*.yaml")):
         out.append(Target(f"map/{p.stem}", load_road, p.read_text()))
-    for p in sorted((REPO / "hil_tests/scenarios").glob("*.yaml")):
+    for p in sorted(bundled.resource_dir("hil_tests", "scenarios").glob("*.yaml")):
         out.append(Target(f"scenario/{p.stem}", load_scenario, _scenario_text(p)))
     return out
 
@@ -106,7 +104,7 @@ def _paths(node: Any, prefix: tuple = ()) -> list[tuple]:
 
 
 def _mutable_paths(t: Target) -> list[tuple]:
-    skip = _SKIP_SUBTREE.get(t.label, ())
+    skip: tuple[str, ...] = _SKIP_SUBTREE.get(t.label, ())
     if t.label.startswith("scenario/"):
         skip = _UNVALIDATED
     return [p for p in _paths(t.doc) if not (p and p[0] in skip)]
@@ -169,7 +167,7 @@ def load_and_check(target: Target, data: bytes, name: str = "fuzz.yaml") -> Conf
 # --------------------------------------------------------------------------------------------
 # mutation strategies
 # --------------------------------------------------------------------------------------------
-_BAD_SCALARS = [
+_BAD_SCALARS: list[Any] = [
     None, "", "fast", "1.5", "nan", True, False, 0, -1, 1, -1e-9, 0.5, float("nan"),
     float("inf"), float("-inf"), 1e308, -1e308, 10**30, -(10**30), 10**400, 2**63,
     [], [1, 2], [None], [[[]]], {}, {"a": 1}, {"value": {"nested": [1]}},
@@ -457,7 +455,7 @@ def test_scenario_path_too_long_for_the_file_system():
 
 
 def test_scenario_paths_are_relative_to_the_scenario_file(tmp_path):
-    src = REPO / "hil_tests/scenarios/t4_overtake_straight.yaml"
+    src = bundled.resource_dir("hil_tests", "scenarios") / "t4_overtake_straight.yaml"
     (tmp_path / "s.yaml").write_text(src.read_text())
     with pytest.raises(ConfigError) as info:
         load_scenario(tmp_path / "s.yaml")

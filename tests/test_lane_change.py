@@ -79,9 +79,9 @@ def test_config_validation():
     from ecu.calib.loader import ConfigError, from_mapping
 
     with pytest.raises(ConfigError, match="min_distance_m"):
-        from_mapping(LaneChangeConfig, {"anchor_distance_m": 40.0, "min_distance_m": 60.0})
+        from_mapping(LaneChangeConfig, {**vars(PCFG.lane_change), "anchor_distance_m": 40.0})
     with pytest.raises(ConfigError, match="max_distance_m"):
-        from_mapping(LaneChangeConfig, {"min_distance_m": 100.0, "max_distance_m": 80.0})
+        from_mapping(LaneChangeConfig, {**vars(PCFG.lane_change), "max_distance_m": 50.0})
 
 
 def _plan_through(

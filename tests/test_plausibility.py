@@ -5,6 +5,7 @@ receive layer's implausible frames, bus specs, scenarios against their map, opti
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import can
 import pytest
@@ -12,17 +13,19 @@ import pytest
 from dbc.bus.spec import BusSpecError, parse_bus_spec
 from dbc.cli_util import number_option_error
 from dbc.codec import CanDatabase, FramePacker
+from ecu.calib.bundled import load_default_ecu_config
 from ecu.calib.ecu_config import DrivingParams
 from ecu.calib.loader import ConfigError, field_bounds
 from ecu.calib.road import load_road
 from ecu.io.rx import RxLayer
-from ecu.safety.plausibility import InputPlausibility, PlausibilityParams, PoseCheck, projection
-from ecu.safety.supervision import FaultCode, MessageMonitor, SupervisionParams, Supervisor
+from ecu.safety.plausibility import InputPlausibility, PoseCheck, projection
+from ecu.safety.supervision import FaultCode, MessageMonitor, Supervisor
 from plant_sim.scenario import check_against_map, load_scenario
 from tests.conftest import REPO
 
 T4 = load_road(REPO / "ecu/calib/data/maps/t4_straight.yaml")  # 600 m straight along x, 2 lanes
 BEND = load_road(REPO / "ecu/calib/data/maps/t3_bend90.yaml")
+CFG = load_default_ecu_config()
 
 
 # ------------------------------------------------------------------------------ road
@@ -47,7 +50,7 @@ def test_projection_reports_a_search_pinned_at_its_window():
 
 # ------------------------------------------------------------------------------ LOC_Pose
 def test_a_pose_on_the_road_is_plausible_and_becomes_the_reference():
-    chk = PoseCheck(T4)
+    chk = PoseCheck(T4, CFG.plausibility)
     v = chk.check(20.0, -1.875, 0.0)
     assert v.fault is None and v.station_m == pytest.approx(20.0)
     chk.motion(20.0, 0.0)
@@ -67,12 +70,12 @@ def test_a_pose_on_the_road_is_plausible_and_becomes_the_reference():
     ],
 )
 def test_a_pose_off_the_map_is_implausible(x, y, why):
-    v = PoseCheck(T4).check(x, y, 0.0)
+    v = PoseCheck(T4, CFG.plausibility).check(x, y, 0.0)
     assert v.fault == FaultCode.LOC_IMPLAUSIBLE and why in v.why
 
 
 def test_the_map_margins_are_inclusive():
-    p = PlausibilityParams()
+    p = CFG.plausibility
     chk = PoseCheck(T4, p)
     assert chk.judge(T4.length_m + p.station_margin_m - 0.01, 0.0, 0.0).fault is None
     assert chk.judge(-p.station_margin_m + 0.01, 0.0, 0.0).fault is None
@@ -80,7 +83,7 @@ def test_the_map_margins_are_inclusive():
 
 
 def test_a_jump_beyond_reach_is_implausible_until_time_makes_it_reachable():
-    chk = PoseCheck(T4)
+    chk = PoseCheck(T4, CFG.plausibility)
     assert chk.check(100.0, -1.875, 0.0).fault is None
     chk.motion(20.0, 0.0)
     # 40 m in 20 ms at 20 m/s: (20 + 15 * 0.06) * 0.06 + 5 = 6.3 m reachable
@@ -93,7 +96,7 @@ def test_a_jump_beyond_reach_is_implausible_until_time_makes_it_reachable():
 
 
 def test_reach_without_a_speed_is_the_dbc_maximum():
-    chk = PoseCheck(T4)
+    chk = PoseCheck(T4, CFG.plausibility)
     assert chk.reach_m(0.0) == math.inf
     chk.check(100.0, -1.875, 0.0)
     assert chk.reach_m(0.0) == pytest.approx((81.92 + 15.0 * 0.04) * 0.04 + 5.0)
@@ -102,7 +105,7 @@ def test_reach_without_a_speed_is_the_dbc_maximum():
 def test_after_an_outage_the_projection_is_searched_globally():
     """A long gap since the last good pose (reach beyond the local window): a far but
     reachable pose projects correctly, not onto the old window's edge."""
-    chk = PoseCheck(T4)
+    chk = PoseCheck(T4, CFG.plausibility)
     chk.check(100.0, -1.875, 0.0)
     chk.motion(25.0, 0.0)
     v = chk.check(300.0, -1.875, 8.0)
@@ -110,7 +113,7 @@ def test_after_an_outage_the_projection_is_searched_globally():
 
 
 def test_input_plausibility_only_judges_loc_pose_and_learns_the_speed():
-    ip = InputPlausibility(T4)
+    ip = InputPlausibility(T4, CFG.plausibility)
     assert ip.check("IMU_Data", {"YawRate": 3.0}, 0.0) is None
     assert ip.check("LOC_Motion", {"VelLong": -81.92, "VelLat": 5.115}, 0.0) is None
     assert ip.pose.speed_mps == pytest.approx(math.hypot(81.92, 5.115))
@@ -120,7 +123,7 @@ def test_input_plausibility_only_judges_loc_pose_and_learns_the_speed():
 
 # ------------------------------------------------------------------------------ supervision
 def test_implausible_frames_make_the_message_invalid_with_their_own_code():
-    p = SupervisionParams(messages={"LOC_Pose": "soft_disable"})
+    p = replace(CFG.supervision, messages={"LOC_Pose": "soft_disable"})
     sup = Supervisor(p, {"LOC_Pose": 0.02})
     for k in range(20):
         sup.frame_ok("LOC_Pose", k * 0.02)
@@ -133,7 +136,7 @@ def test_implausible_frames_make_the_message_invalid_with_their_own_code():
 
 
 def test_a_real_timeout_of_the_localisation_stays_loc_lost():
-    p = SupervisionParams(messages={"LOC_Pose": "soft_disable"})
+    p = replace(CFG.supervision, messages={"LOC_Pose": "soft_disable"})
     sup = Supervisor(p, {"LOC_Pose": 0.02})
     for k in range(20):
         sup.frame_ok("LOC_Pose", k * 0.02)
@@ -142,12 +145,12 @@ def test_a_real_timeout_of_the_localisation_stays_loc_lost():
 
 
 def test_the_monitor_keeps_the_specific_code_through_the_timeout_it_causes():
-    mon = MessageMonitor("LOC_Pose", 0.02, "soft_disable", SupervisionParams())
+    mon = MessageMonitor("LOC_Pose", 0.02, "soft_disable", CFG.supervision)
     mon.good(0.0)
     mon.error(0.05, FaultCode.LOC_IMPLAUSIBLE)
     mon.check(0.2)
     assert mon.last_error == FaultCode.LOC_IMPLAUSIBLE
-    mon2 = MessageMonitor("LOC_Pose", 0.02, "soft_disable", SupervisionParams())
+    mon2 = MessageMonitor("LOC_Pose", 0.02, "soft_disable", CFG.supervision)
     mon2.good(0.0)
     mon2.error(0.05, FaultCode.INPUT_E2E)
     mon2.check(0.2)
@@ -158,9 +161,9 @@ def test_the_receive_layer_rejects_counts_and_never_keeps_an_implausible_frame()
     db = CanDatabase()
     bus = can.Bus(interface="virtual", channel="plaus-rx", receive_own_messages=False)
     try:
-        sup = Supervisor(SupervisionParams(messages={"LOC_Pose": "soft_disable"}),
+        sup = Supervisor(replace(CFG.supervision, messages={"LOC_Pose": "soft_disable"}),
                          {"LOC_Pose": 0.02})  # fmt: skip
-        ip = InputPlausibility(T4)
+        ip = InputPlausibility(T4, CFG.plausibility)
         rx = RxLayer(bus, db, sup, plausibility=ip.check)
         packer = FramePacker(db)
         rx.handle(packer.encode("LOC_Pose", {"PosX": 20.0, "PosY": -1.875}), 0.0)

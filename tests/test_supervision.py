@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
+from ecu.calib.bundled import load_default_ecu_config
 from ecu.safety.supervision import (
     ControllerState,
     EventType,
     FaultCode,
-    SupervisionParams,
     Supervisor,
 )
 
+SUP = load_default_ecu_config().supervision
 CYCLES = {"LOC_Pose": 0.02, "IMU_Data": 0.01, "RADAR_Header": 0.05, "EPS_Status": 0.01}
 REACTIONS = {
     "LOC_Pose": "soft_disable",
@@ -22,7 +25,7 @@ REACTIONS = {
 
 
 def make(**kw) -> Supervisor:
-    p = SupervisionParams(messages=REACTIONS, engage_after_valid_s=0.1, **kw)
+    p = replace(SUP, messages=REACTIONS, engage_after_valid_s=0.1, **kw)
     return Supervisor(p, CYCLES)
 
 
@@ -147,7 +150,7 @@ def test_immediate_fault_latches():
     [
         ("qp_fallback", 25, FaultCode.QP_FAILED),
         ("deadline_miss", 5, FaultCode.DEADLINE_OVERRUN),
-        ("planner_failed", 10, FaultCode.PLANNER_FAILED),
+        ("planner_failed", 25, FaultCode.PLANNER_FAILED),
     ],
 )
 def test_execution_faults_soft_disable_after_a_run(kw, limit, fault):
@@ -166,7 +169,7 @@ def test_execution_faults_soft_disable_after_a_run(kw, limit, fault):
 
 def test_unknown_supervised_message_rejected():
     with pytest.raises(ValueError):
-        Supervisor(SupervisionParams(messages={"NOPE": "degrade"}), CYCLES)
+        Supervisor(replace(SUP, messages={"NOPE": "degrade"}), CYCLES)
 
 
 def test_the_ecus_own_stall_is_not_an_input_timeout():

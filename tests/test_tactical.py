@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
+from ecu.calib.bundled import load_default_ecu_config
 from ecu.tactical.state_machine import (
     HostState,
     LaneInfo,
     RoadObject,
     TacticalLayer,
-    TacticalParams,
     TacticalState,
 )
 
@@ -20,6 +22,8 @@ LK, AF, LC, LKP, RB = (
     TacticalState.LANE_KEEP_PASS,
     TacticalState.RETURN_BACK,
 )
+P = load_default_ecu_config().tactical
+"""The shipped thresholds (ecu/calib/data/ecu/ecu.yaml), the ones the product runs."""
 LANES = LaneInfo(count=2, width_m=3.75)
 RIGHT, LEFT = LANES.centre(0), LANES.centre(1)  # -1.875, +1.875
 
@@ -33,7 +37,7 @@ def car(tid, s, L=RIGHT, v=15.0):
 
 
 def layer_in(state: TacticalState, overtaken: RoadObject | None = None) -> TacticalLayer:
-    t = TacticalLayer(TacticalParams(), LANES)
+    t = TacticalLayer(P, LANES)
     m = t._m
     m.state, m.since_s, m.original_lane = state, -100.0, 0
     m.target_lane = 1 if state in (LC, LKP) else 0
@@ -134,7 +138,7 @@ def test_every_transition_is_covered():
 
 
 def test_dwell_time_prevents_chatter():
-    t = TacticalLayer(TacticalParams(min_dwell_s=1.0), LANES)
+    t = TacticalLayer(replace(P, min_dwell_s=1.0), LANES)
     assert t.step(0.0, host(), [car(1, 35.0)]).state == AF
     # lead vanishes for one cycle: the mode must not flip back before the dwell time
     assert t.step(0.02, host(), []).state == AF
@@ -143,21 +147,21 @@ def test_dwell_time_prevents_chatter():
 
 
 def test_headway_hysteresis():
-    t = TacticalLayer(TacticalParams(), LANES)
+    t = TacticalLayer(P, LANES)
     # 4.8 s headway: inside 5 s but not below 5 - 0.5 s -> stays in LK
     assert t.step(0.0, host(v=20, vdes=20), [car(1, 101.0, v=20)]).state == LK
     assert t.step(2.0, host(v=20, vdes=20), [car(1, 89.0, v=20)]).state == AF  # 4.2 s
 
 
 def test_degraded_mode_forbids_lane_changes():
-    t = TacticalLayer(TacticalParams(), LANES)
+    t = TacticalLayer(P, LANES)
     t.overtaking_allowed = False
     d = t.step(0.0, host(), [car(1, 65.0)])
-    assert d.state == AF and d.desired_headway_s == TacticalParams().follow_headway_s
+    assert d.state == AF and d.desired_headway_s == P.follow_headway_s
 
 
 def test_follow_prepares_for_overtaking_with_a_longer_headway():
-    p = TacticalParams()
+    p = P
     t = TacticalLayer(p, LANES)
     d = t.step(0.0, host(), [car(1, 35.0)])
     assert d.state == AF and d.desired_headway_s == p.prepare_headway_s
@@ -168,7 +172,7 @@ def test_follow_prepares_for_overtaking_with_a_longer_headway():
 
 def test_full_overtaking_sequence_on_a_straight_road():
     """Kinematic replay of paper Test 4: follow, LC, LKP, RB, LK."""
-    p = TacticalParams()
+    p = P
     t = TacticalLayer(p, LANES)
     s, L, v = 0.0, RIGHT, 20.0
     obj_s, obj_v = 35.0, 15.0
@@ -195,13 +199,13 @@ def test_full_overtaking_sequence_on_a_straight_road():
 
 def test_params_validation():
     with pytest.raises(ValueError):
-        TacticalParams(lane_change_headway_s=6.0).validate()
+        replace(P, lane_change_headway_s=6.0).validate()
 
 
 def test_overtaken_car_out_of_view_is_predicted_not_frozen():
     """Alongside, the forward radar loses the overtaken car: it must be predicted at its last
     speed, not taken as standing where it was last seen (that returned the host onto it)."""
-    t = TacticalLayer(TacticalParams(), LANES)
+    t = TacticalLayer(P, LANES)
     seen = car(1, 40.0, RIGHT, v=15.0)
     m = t._m
     m.state, m.since_s, m.original_lane, m.target_lane = LKP, -100.0, 0, 1
@@ -212,7 +216,7 @@ def test_overtaken_car_out_of_view_is_predicted_not_frozen():
 
 
 def test_slow_host_behind_a_stopped_car_is_following():
-    t = TacticalLayer(TacticalParams(), LANES)
+    t = TacticalLayer(P, LANES)
     t._m.state, t._m.since_s, t._m.original_lane, t._m.target_lane = AF, -100.0, 0, 0
     d = t.step(0.0, host(v=1.0, vdes=20.0), [car(1, 12.0, v=0.0)])  # 7 m gap at 1 m/s
     assert d.state == AF and d.headway_s == pytest.approx(7.0 / 5.0)

@@ -1,36 +1,45 @@
-"""Schema of the ECU process calibration (``ecu/calib/data/ecu/ecu.yaml``): loop, supervision, input
-plausibility, tactical thresholds, safe-stop and degraded-mode behaviour, and the files of the
-control and planning calibrations."""
+"""Schema of the ECU process calibration (``ecu/calib/data/ecu/ecu.yaml``): loop, supervision,
+input plausibility, tactical thresholds, the assumed footprint of radar objects, safe-stop and
+degraded-mode behaviour, and the files of the control and planning calibrations.
+
+Every calibration field is required: the shipped YAML is the only source of the values (a key
+missing from a file is the loader's one-line error naming the file and the field). The only
+fields that may be left out are those whose ``None`` has a meaning documented here.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Literal
 
-from ecu.calib.loader import load_dataclass, rng
-from ecu.safety.plausibility import PlausibilityParams
-from ecu.safety.supervision import SupervisionParams
-from ecu.tactical.state_machine import TacticalParams
+from ecu.calib.bundled import default_ecu_config_file
+from ecu.calib.loader import ConfigError, load_dataclass, rng
+
+Reaction = Literal["degrade", "soft_disable", "immediate_disable", "monitor"]
+"""What an invalid consumed message raises (ecu.safety.supervision)."""
 
 
 @dataclass(frozen=True)
 class LoopParams:
-    cycle_time_s: float = field(default=0.02, metadata=rng(gt=0, le=0.1))
-    compute_budget_s: float = field(default=0.018, metadata=rng(gt=0))
+    cycle_time_s: float = field(metadata=rng(gt=0, le=0.1))
+    compute_budget_s: float = field(metadata=rng(gt=0))
     """Work that ends later than this after the cycle start sends the last safe command."""
-    actuation_latency_s: float = field(default=0.0, metadata=rng(ge=0, le=0.2))
+    actuation_latency_s: float = field(metadata=rng(ge=0, le=0.2))
     """Realtime: the time from a measurement to its command taking effect, predicted over by
     the MPC (delay compensation); lockstep has no latency by its protocol."""
-    tx_phase_s: float = field(default=0.0, metadata=rng(ge=0))
+    tx_phase_s: float = field(metadata=rng(ge=0))
     """Realtime: the frames of a cycle are sent this long after its start (earlier work waits,
     later work sends at once), so that the command period does not vary with the compute
     time; 0 = as soon as computed. Adds this much latency to the commands."""
-    planning_period_s: float = field(default=0.1, metadata=rng(gt=0))
-    gc_in_slack: bool = True
+    planning_period_s: float = field(metadata=rng(gt=0))
+    gc_in_slack: bool
+    cpus: list[int] = field(metadata=rng(ge=0))
+    """CPU affinity of the process; empty = not pinned."""
+    lock_memory: bool
+    lockstep_sync_timeout_s: float = field(metadata=rng(gt=0))
     sched_fifo_priority: int | None = field(default=None, metadata=rng(ge=1, le=99))
-    cpus: list[int] = field(default_factory=list, metadata=rng(ge=0))
-    lock_memory: bool = False
-    lockstep_sync_timeout_s: float = field(default=5.0, metadata=rng(gt=0))
+    """SCHED_FIFO priority where permitted; None = the default scheduler."""
     stall_trace_s: float | None = field(default=None, metadata=rng(gt=0))
     """Realtime diagnostics: a cycle still running this long after its start dumps the Python
     stacks of all threads to stderr (``faulthandler``, from a watchdog thread that needs no
@@ -44,62 +53,151 @@ class LoopParams:
 
 
 @dataclass(frozen=True)
+class SupervisionParams:
+    """Input supervision and controller state machine (ecu.safety.supervision)."""
+
+    timeout_factor: float = field(metadata=rng(gt=1))
+    errors_to_invalid: int = field(metadata=rng(ge=1))
+    error_window_s: float = field(metadata=rng(gt=0))
+    good_frames_to_recover: int = field(metadata=rng(ge=1))
+    engage_after_valid_s: float = field(metadata=rng(ge=0))
+    resume_after_s: float = field(metadata=rng(ge=0))
+    qp_fallback_cycles_to_soft_disable: int = field(metadata=rng(ge=1))
+    deadline_misses_to_soft_disable: int = field(metadata=rng(ge=1))
+    planner_failures_to_soft_disable: int = field(metadata=rng(ge=1))
+    messages: dict[str, Reaction]
+    """The reaction to each consumed message becoming invalid."""
+
+
+@dataclass(frozen=True)
+class PlausibilityParams:
+    """Plausibility of received values beyond E2E and DBC range (ecu.safety.plausibility)."""
+
+    station_margin_m: float = field(metadata=rng(ge=0, le=1000))
+    """How far beyond either end of the map (on its straight extensions) a pose is on it."""
+    lateral_margin_m: float = field(metadata=rng(ge=0, le=50))
+    """How far beyond the outer road edges a pose is on the map."""
+    projection_tolerance_m: float = field(metadata=rng(gt=0, le=10))
+    """Largest distance between a position and its projection's world point."""
+    accel_max_mps2: float = field(metadata=rng(gt=0, le=100))
+    """Largest acceleration of the host between two poses (beyond the friction limit)."""
+    position_tolerance_m: float = field(metadata=rng(ge=0, le=100))
+    """Localisation noise and jitter allowed on top of the reachable distance."""
+    batch_s: float = field(metadata=rng(ge=0, le=1))
+    """Reception-time uncertainty: the frames drained in one cycle share its time."""
+
+
+@dataclass(frozen=True)
+class TacticalParams:
+    """Thresholds of the driving-mode state machine, paper §4.1-4.2 (ecu.tactical)."""
+
+    free_headway_s: float = field(metadata=rng(gt=0))
+    lane_change_headway_s: float = field(metadata=rng(gt=0))
+    follow_headway_s: float = field(metadata=rng(gt=0))
+    prepare_headway_s: float = field(metadata=rng(gt=0))
+    headway_hysteresis_s: float = field(metadata=rng(ge=0))
+    pass_distance_m: float = field(metadata=rng(ge=0))
+    overtake_speed_margin_mps: float = field(metadata=rng(ge=0))
+    adjacent_gap_front_m: float = field(metadata=rng(ge=0))
+    adjacent_gap_rear_m: float = field(metadata=rng(ge=0))
+    lane_change_duration_s: float = field(metadata=rng(gt=0))
+    in_lane_tolerance_m: float = field(metadata=rng(gt=0))
+    min_dwell_s: float = field(metadata=rng(ge=0))
+    radar_range_m: float = field(metadata=rng(gt=0))
+    headway_speed_floor_mps: float = field(metadata=rng(gt=0))
+    """Headway is gap / max(v_host, this): a slow host close behind a stopped car is
+    following, not free (the plain gap / v grows without bound as v -> 0)."""
+    overtaking_enabled: bool
+
+    def validate(self) -> None:
+        if not self.follow_headway_s < self.lane_change_headway_s < self.free_headway_s:
+            raise ValueError(
+                "need follow_headway_s < lane_change_headway_s < free_headway_s "
+                f"(got {self.follow_headway_s}, {self.lane_change_headway_s}, "
+                f"{self.free_headway_s})"
+            )
+        if self.prepare_headway_s <= self.lane_change_headway_s:
+            raise ValueError("prepare_headway_s must exceed lane_change_headway_s")
+
+
+@dataclass(frozen=True)
+class ObjectParams:
+    """The footprint the ECU assumes for a radar-tracked object (the radar reports the range
+    to its rear and no size): used to place its centre, by the tactical gaps and as the
+    planner's obstacle box."""
+
+    length_m: float = field(metadata=rng(gt=0, le=25))
+    width_m: float = field(metadata=rng(gt=0, le=5))
+
+
+@dataclass(frozen=True)
 class SafeStopParams:
-    decel_mps2: float = field(default=2.0, metadata=rng(gt=0, le=6))
-    jerk_mps3: float = field(default=2.5, metadata=rng(gt=0))
+    decel_mps2: float = field(metadata=rng(gt=0, le=6))
+    jerk_mps3: float = field(metadata=rng(gt=0))
 
 
 @dataclass(frozen=True)
 class StandstillParams:
-    engage_speed_mps: float = field(default=2.0, metadata=rng(gt=0))
+    engage_speed_mps: float = field(metadata=rng(gt=0))
     """Below this speed behind a stopped lead (or in a safe stop) the ECU brakes to a hold."""
-    lead_stopped_speed_mps: float = field(default=0.5, metadata=rng(ge=0))
-    hold_brake_torque_nm: float = field(default=2500.0, metadata=rng(gt=0))
+    lead_stopped_speed_mps: float = field(metadata=rng(ge=0))
+    hold_brake_torque_nm: float = field(metadata=rng(gt=0))
 
 
 @dataclass(frozen=True)
 class DegradedParams:
-    speed_factor: float = field(default=0.8, metadata=rng(gt=0, le=1))
+    speed_factor: float = field(metadata=rng(gt=0, le=1))
     """Cautious speed: the desired speed is multiplied by this in DEGRADED."""
 
 
 @dataclass(frozen=True)
 class DrivingParams:
-    desired_speed_mps: float = field(default=25.0, metadata=rng(gt=0, le=60))
+    desired_speed_mps: float = field(metadata=rng(gt=0, le=60))
     """Maximum speed of the run (scenario limit, paper: 25 m/s in Tests 3-4)."""
-    lateral_accel_max_mps2: float = field(default=4.9, metadata=rng(gt=0, le=12))
+    lateral_accel_max_mps2: float = field(metadata=rng(gt=0, le=12))
     """Lateral acceleration the speed planner allows (paper: 0.5 g)."""
-    planner_lateral_margin: float = field(default=0.95, metadata=rng(gt=0.5, le=1))
+    planner_lateral_margin: float = field(metadata=rng(gt=0.5, le=1))
     """The speed planner plans to this fraction of ``lateral_accel_max_mps2``: replanning
     every 100 ms must not find the host above its own envelope in a bend (an infeasible start
     is flagged as a planner fallback)."""
-    monitor_lateral_margin: float = field(default=1.3, metadata=rng(ge=1, le=3))
+    monitor_lateral_margin: float = field(metadata=rng(ge=1, le=3))
     """The output monitor's lateral-acceleration envelope is at least this times the planned
     limit (it must never clip a plan the planner considers feasible)."""
 
 
 @dataclass(frozen=True)
 class EcuConfig:
-    control_config: str = "control.yaml"
-    planning_config: str = "planning.yaml"
-    loop: LoopParams = field(default_factory=LoopParams)
-    supervision: SupervisionParams = field(default_factory=SupervisionParams)
-    plausibility: PlausibilityParams = field(default_factory=PlausibilityParams)
-    tactical: TacticalParams = field(default_factory=TacticalParams)
-    safe_stop: SafeStopParams = field(default_factory=SafeStopParams)
-    degraded: DegradedParams = field(default_factory=DegradedParams)
-    standstill: StandstillParams = field(default_factory=StandstillParams)
-    driving: DrivingParams = field(default_factory=DrivingParams)
-    spoofed_frames_to_fault: int = field(default=3, metadata=rng(ge=1))
+    control_config: str
+    """The control calibration file, relative to this file."""
+    planning_config: str
+    """The planning calibration file, relative to this file."""
+    loop: LoopParams
+    supervision: SupervisionParams
+    plausibility: PlausibilityParams
+    tactical: TacticalParams
+    objects: ObjectParams
+    safe_stop: SafeStopParams
+    degraded: DegradedParams
+    standstill: StandstillParams
+    driving: DrivingParams
+    spoofed_frames_to_fault: int = field(metadata=rng(ge=1))
     source_dir: str = ""
+    """Not a calibration key: the folder the file was read from (set by
+    :func:`load_ecu_config`; '' = the working directory)."""
 
     def path(self, name: str) -> Path:
         return Path(self.source_dir) / name
 
 
-DEFAULT_ECU_CONFIG = Path(__file__).resolve().parent / "data" / "ecu" / "ecu.yaml"
+DEFAULT_ECU_CONFIG = default_ecu_config_file()
+"""The shipped ECU calibration (``ecu/calib/data/ecu/ecu.yaml``, package data)."""
 
 
 def load_ecu_config(path: str | Path = DEFAULT_ECU_CONFIG) -> EcuConfig:
+    """Load and validate an ECU calibration file (default: the shipped one)."""
     cfg = load_dataclass(EcuConfig, path)
+    if cfg.source_dir:
+        raise ConfigError(
+            "set by the loader, not in the file", source=path, field_path="source_dir"
+        )
     return replace(cfg, source_dir=str(Path(path).resolve().parent))

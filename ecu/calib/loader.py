@@ -11,7 +11,9 @@ first problem. Range limits live next to the field, in its metadata::
 
 Supported field types: ``float``, ``int``, ``str``, ``bool``, ``Literal[...]``, nested
 dataclasses, ``list[T]``/``tuple[T, ...]`` of those, ``dict[str, T]``, ``X | None`` and ``Any``
-(kept as parsed). Defaults of the dataclass apply to missing keys.
+(kept as parsed). A key missing from the file is an error unless its field has a default; the
+calibration schemas (ecu.calib.*_config) have none but a few documented ``None``: the YAML is
+their only source.
 """
 
 from __future__ import annotations
@@ -122,6 +124,8 @@ def from_mapping(cls: type[T], data: Any, path: str = "") -> T:
         raise ConfigError(
             f"expected a mapping for {cls.__name__}, got {_kind(data)}", field_path=path
         )
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls!r} is not a dataclass")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(map(str, data)) - set(fields))
@@ -173,6 +177,8 @@ def _convert(tp: Any, value: Any, path: str, meta: typing.Mapping[str, Any]) -> 
         if value is None and type(None) in args:
             return None
         non_none = [a for a in args if a is not type(None)]
+        if len(non_none) == 1:  # ``X | None``: X's own error, with its own field path
+            return _convert(non_none[0], value, path, meta)
         errors = []
         for a in non_none:
             try:
@@ -200,7 +206,7 @@ def _convert(tp: Any, value: Any, path: str, meta: typing.Mapping[str, Any]) -> 
         if not isinstance(value, dict):
             raise ConfigError(f"expected a mapping, got {_kind(value)}", field_path=path)
         return {str(k): _convert(val_t, v, _join(path, str(k)), meta) for k, v in value.items()}
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return from_mapping(tp, value, path)
     if tp is bool:
         if not isinstance(value, bool):

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Literal
 
 from ecu.calib.loader import ConfigError, load_dataclass, rng
-from ecu.solvers.osqp_settings import OsqpSettings
+from ecu.calib.osqp_settings import OsqpSettings
 
 __all__ = [
     "LaneChangeConfig",
@@ -35,9 +35,7 @@ class PathWeights:
     length: float = field(metadata=rng(ge=0, doc="λ2, S² (eq. 7-9) [1/m]"))
     curvature: float = field(metadata=rng(ge=0, doc="λ3, K² (eq. 12-16) [m]"))
     heading: float = field(metadata=rng(ge=0, doc="λ4, P² (eq. 17-18) [1/m]"))
-    peak_curvature: float = field(
-        default=0.0, metadata=rng(ge=0, doc="λ5 (extension): horizon · max κ² [m]")
-    )
+    peak_curvature: float = field(metadata=rng(ge=0, doc="λ5 (extension): horizon · max κ² [m]"))
 
 
 @dataclass(frozen=True)
@@ -45,52 +43,54 @@ class PathConfig:
     n_intervals: int = field(metadata=rng(ge=4, le=2000))
     horizon_m: float = field(metadata=rng(gt=5, le=2000))
     weights: PathWeights
-    lane_change_weights: PathWeights | None = None
-    """Weights while changing lanes / returning (None: ``weights``)."""
     edge_margin_m: float = field(
-        default=0.2, metadata=rng(ge=0, le=2, doc="kept from lane/road edges beyond half width")
+        metadata=rng(ge=0, le=2, doc="kept from lane/road edges beyond half width")
     )
-    obstacle_lateral_margin_m: float = field(default=0.5, metadata=rng(ge=0, le=5))
+    obstacle_lateral_margin_m: float = field(metadata=rng(ge=0, le=5))
     corridor_violation_weight: float = field(
-        default=100.0,
-        metadata=rng(gt=0, doc="exact L1 penalty of the soft corridor [1/m^2]: cost per m of "
-                     "violation per m of road"),
-    )  # fmt: skip
+        metadata=rng(
+            gt=0,
+            doc="exact L1 penalty of the soft corridor [1/m^2]: cost per m of violation per m "
+            "of road",
+        )
+    )
     corridor_violation_quadratic_weight: float = field(
-        default=1000.0, metadata=rng(ge=0, doc="quadratic term of the corridor slack [1/m^3]")
+        metadata=rng(ge=0, doc="quadratic term of the corridor slack [1/m^3]")
     )
     hard_edge_margin_m: float = field(
-        default=0.0, metadata=rng(ge=0, le=2, doc="hard bound: kept from the road edges")
+        metadata=rng(ge=0, le=2, doc="hard bound: kept from the road edges")
     )
     hard_obstacle_margin_m: float = field(
-        default=0.1, metadata=rng(ge=0, le=5, doc="hard bound: kept from obstacle sides")
+        metadata=rng(ge=0, le=5, doc="hard bound: kept from obstacle sides")
     )
-    obstacle_longitudinal_margin_m: float = field(default=5.0, metadata=rng(ge=0, le=100))
+    obstacle_longitudinal_margin_m: float = field(metadata=rng(ge=0, le=100))
     reentry_distance_m: float = field(
-        default=20.0, metadata=rng(gt=0, doc="bounds widen to the start offset over this")
+        metadata=rng(gt=0, doc="bounds widen to the start offset over this")
     )
     reentry_time_s: float = field(
-        default=2.0, metadata=rng(ge=0, doc="... or over v_host times this, if longer")
+        metadata=rng(ge=0, doc="... or over v_host times this, if longer")
     )
     reentry_curvature_1pm: float = field(
-        default=0.02, metadata=rng(gt=0, doc="turn-back curvature for the heading excursion")
+        metadata=rng(gt=0, doc="turn-back curvature for the heading excursion")
     )
-    reentry_max_excursion_m: float = field(default=0.1, metadata=rng(ge=0))
+    reentry_max_excursion_m: float = field(metadata=rng(ge=0))
     """Cap of that widening for a host heading out: more let plans drift further out at bend
     exits, replan after replan (positive feedback)."""
-    pin_heading: bool = True
-    pin_terminal_heading: bool = True
-    stitch_curvature: bool = True
+    pin_heading: bool
+    pin_terminal_heading: bool
+    stitch_curvature: bool
     stitch_max_offset_m: float = field(
-        default=0.5, metadata=rng(ge=0, doc="stitch only if the host is this close to the plan")
+        metadata=rng(ge=0, doc="stitch only if the host is this close to the plan")
     )
     terminal_fraction: float = field(
-        default=0.25, metadata=rng(ge=0, le=1, doc="last share of the horizon with raised λ1")
+        metadata=rng(ge=0, le=1, doc="last share of the horizon with raised λ1")
     )
     terminal_weight_factor: float = field(
-        default=30.0, metadata=rng(ge=1, doc="λ1 multiplier reached at the horizon end")
+        metadata=rng(ge=1, doc="λ1 multiplier reached at the horizon end")
     )
-    osqp: OsqpSettings = field(default_factory=OsqpSettings)
+    osqp: OsqpSettings
+    lane_change_weights: PathWeights | None = None
+    """Weights while changing lanes / returning; None = ``weights`` (may be left out)."""
 
     def validate(self) -> None:
         if self.hard_edge_margin_m > self.edge_margin_m:
@@ -115,17 +115,17 @@ class SpeedConfig:
     decel_max_mps2: float = field(metadata=rng(gt=0, le=10, doc="comfort braking, positive"))
     emergency_decel_mps2: float = field(metadata=rng(gt=0, le=12))
     lateral_accel_max_mps2: float = field(metadata=rng(gt=0, le=12))
-    friction_usage: float = field(default=1.0, metadata=rng(gt=0, le=1))
-    speed_min_mps: float = field(default=0.0, metadata=rng(ge=0))
+    friction_usage: float = field(metadata=rng(gt=0, le=1))
+    speed_min_mps: float = field(metadata=rng(ge=0))
     reference_speed_mps: float = field(
-        default=20.0, metadata=rng(gt=0, doc="linearisation speed of the cost weights")
+        metadata=rng(gt=0, doc="linearisation speed of the cost weights")
     )
-    weights: SpeedWeights = field(default_factory=lambda: SpeedWeights(1.0, 1.0))
-    obstacle_standoff_m: float = field(default=8.0, metadata=rng(ge=0))
+    weights: SpeedWeights
+    obstacle_standoff_m: float = field(metadata=rng(ge=0))
     stitch_max_speed_error_mps: float = field(
-        default=1.0, metadata=rng(ge=0, doc="continue the previous plan's acceleration if closer")
+        metadata=rng(ge=0, doc="continue the previous plan's acceleration if closer")
     )
-    osqp: OsqpSettings = field(default_factory=OsqpSettings)
+    osqp: OsqpSettings
 
     def validate(self) -> None:
         if self.emergency_decel_mps2 < self.decel_max_mps2:
@@ -136,14 +136,14 @@ class SpeedConfig:
 class LaneChangeConfig:
     """Table 1 lane-change profile: D_LC = TTC · v_host, clamped."""
 
-    anchor_distance_m: float = field(default=20.0, metadata=rng(ge=0))
-    min_distance_m: float = field(default=60.0, metadata=rng(gt=0))
-    max_distance_m: float = field(default=200.0, metadata=rng(gt=0))
+    anchor_distance_m: float = field(metadata=rng(ge=0))
+    min_distance_m: float = field(metadata=rng(gt=0))
+    max_distance_m: float = field(metadata=rng(gt=0))
     min_duration_s: float = field(
-        default=3.0, metadata=rng(gt=0, doc="the ramp between the anchors lasts at least this")
+        metadata=rng(gt=0, doc="the ramp between the anchors lasts at least this")
     )
     return_duration_s: float = field(
-        default=5.0, metadata=rng(gt=0, doc="D_RB = v_host · this (no TTC when returning)")
+        metadata=rng(gt=0, doc="D_RB = v_host · this (no TTC when returning)")
     )
 
     def validate(self) -> None:
@@ -158,10 +158,10 @@ class LaneChangeConfig:
 
 @dataclass(frozen=True)
 class SchedulingConfig:
-    period_s: float = field(default=0.1, metadata=rng(gt=0, le=5))
-    worker: Literal["process", "thread", "inline"] = "process"
-    start_timeout_s: float = field(default=20.0, metadata=rng(gt=0))
-    worker_nice: int = field(default=0, metadata=rng(ge=0, le=19))
+    period_s: float = field(metadata=rng(gt=0, le=5))
+    worker: Literal["process", "thread", "inline"]
+    start_timeout_s: float = field(metadata=rng(gt=0))
+    worker_nice: int = field(metadata=rng(ge=0, le=19))
     """The worker process's niceness above the control task's: planning must yield the CPU
     to the 20 ms loop (a plan may take 10-20 ms; the loop's budget is 18 ms)."""
 
@@ -170,8 +170,8 @@ class SchedulingConfig:
 class PlanningConfig:
     path: PathConfig
     speed: SpeedConfig
-    lane_change: LaneChangeConfig = field(default_factory=LaneChangeConfig)
-    scheduling: SchedulingConfig = field(default_factory=SchedulingConfig)
+    lane_change: LaneChangeConfig
+    scheduling: SchedulingConfig
 
 
 def load_planning_config(path: str | Path) -> PlanningConfig:

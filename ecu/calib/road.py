@@ -49,7 +49,7 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -197,7 +197,10 @@ class SegmentSpec:
         return (1.0 if self.direction == "left" else -1.0) / self.radius_m
 
 
-def _require(value: Any, name: str) -> Any:
+_T = TypeVar("_T")
+
+
+def _require(value: _T | None, name: str) -> _T:
     if value is None:
         raise ConfigError("required for this segment type", field_path=name)
     return value
@@ -469,19 +472,21 @@ class Road:
             self._segment_index = i
             frame = (0.0, 0.0, 0.0)
             if seg.type == "straight":
-                k_nodes, length = _const_curvature(seg.length_m, 0.0, spec.sample_step_m)
+                k_nodes, length = _const_curvature(
+                    _require(seg.length_m, "length_m"), 0.0, spec.sample_step_m
+                )
             elif seg.type == "arc":
                 kappa = seg.arc_curvature_1pm
                 length = (
                     seg.length_m
                     if seg.length_m is not None
-                    else math.radians(seg.angle_deg) / abs(kappa)
+                    else math.radians(_require(seg.angle_deg, "angle_deg")) / abs(kappa)
                 )
                 k_nodes, length = _const_curvature(length, kappa, spec.sample_step_m)
             elif seg.type == "clothoid":
                 ks = seg.curvature_start_1pm if seg.curvature_start_1pm is not None else kappa_prev
-                ke = seg.curvature_end_1pm
-                length = seg.length_m
+                ke = _require(seg.curvature_end_1pm, "curvature_end_1pm")
+                length = _require(seg.length_m, "length_m")
                 n = _n_intervals(length, max(abs(ks), abs(ke)), spec.sample_step_m)
                 k_nodes = np.linspace(ks, ke, n + 1)
             else:
@@ -630,12 +635,12 @@ class Road:
         if not window_m > 0:
             raise ValueError(f"window_m must be > 0, got {window_m!r}")
         if _is_scalar(x) and _is_scalar(y) and (s_hint is None or _is_scalar(s_hint)):
-            px, py = _finite_float(x, "x"), _finite_float(y, "y")
+            sx, sy = _finite_float(x, "x"), _finite_float(y, "y")
             hint = None if s_hint is None else _finite_float(s_hint, "s_hint")
-            return self._to_road_scalar(px, py, hint, window_m)
-        px, py = np.broadcast_arrays(_finite_array(x, "x"), _finite_array(y, "y"))
-        shape = px.shape
-        px, py = px.ravel(), py.ravel()
+            return self._to_road_scalar(sx, sy, hint, window_m)
+        ax, ay = np.broadcast_arrays(_finite_array(x, "x"), _finite_array(y, "y"))
+        shape = ax.shape
+        px, py = ax.ravel(), ay.ravel()
         if s_hint is None:
             hints: np.ndarray | None = None
         else:
@@ -894,8 +899,8 @@ def _cubic_nodes(seg: SegmentSpec, step: float):
 
     Returns (curvatures at nodes, arc length, (x_start, p(x_start), start slope angle)).
     """
-    c0, c1, c2, c3 = seg.coefficients
-    xa, xb = seg.x_start_m, seg.x_end_m
+    c0, c1, c2, c3 = _require(seg.coefficients, "coefficients")
+    xa, xb = seg.x_start_m, _require(seg.x_end_m, "x_end_m")
 
     def dp(x):
         return c1 + 2 * c2 * x + 3 * c3 * x * x

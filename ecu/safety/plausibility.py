@@ -26,30 +26,14 @@ Pure logic (no I/O, no clock): the caller passes the reception time.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-from ecu.calib.loader import rng
+from ecu.calib.ecu_config import PlausibilityParams
 from ecu.calib.road import Road
 from ecu.safety.supervision import FaultCode
 
 DBC_SPEED_MAX_MPS = 81.92
 """The largest magnitude ``LOC_Motion.VelLong`` can carry."""
-
-
-@dataclass(frozen=True)
-class PlausibilityParams:
-    station_margin_m: float = field(default=100.0, metadata=rng(ge=0, le=1000))
-    """How far beyond either end of the map (on its straight extensions) a pose is on it."""
-    lateral_margin_m: float = field(default=10.0, metadata=rng(ge=0, le=50))
-    """How far beyond the outer road edges a pose is on the map."""
-    projection_tolerance_m: float = field(default=0.5, metadata=rng(gt=0, le=10))
-    """Largest distance between a position and its projection's world point."""
-    accel_max_mps2: float = field(default=15.0, metadata=rng(gt=0, le=100))
-    """Largest acceleration of the host between two poses (beyond the friction limit)."""
-    position_tolerance_m: float = field(default=5.0, metadata=rng(ge=0, le=100))
-    """Localisation noise and jitter allowed on top of the reachable distance."""
-    batch_s: float = field(default=0.04, metadata=rng(ge=0, le=1))
-    """Reception-time uncertainty: the frames drained in one cycle share its time."""
 
 
 @dataclass(frozen=True)
@@ -80,9 +64,9 @@ def projection(
 class PoseCheck:
     """Plausibility of the ``LOC_Pose`` frames of one ECU (module docstring)."""
 
-    def __init__(self, road: Road, params: PlausibilityParams | None = None) -> None:
+    def __init__(self, road: Road, params: PlausibilityParams) -> None:
         self.road = road
-        self.p = params or PlausibilityParams()
+        self.p = params
         self._last: tuple[float, float, float, float] | None = None
         """(time, x, y, station) of the last accepted pose."""
         self.speed_mps: float | None = None
@@ -155,7 +139,7 @@ class InputPlausibility:
     message passes here before its values are used (``check`` returns the fault code of an
     implausible frame, None otherwise)."""
 
-    def __init__(self, road: Road, params: PlausibilityParams | None = None) -> None:
+    def __init__(self, road: Road, params: PlausibilityParams) -> None:
         self.pose = PoseCheck(road, params)
         self.last_reason: str = ""
         """Why the last implausible frame was rejected."""

@@ -73,6 +73,7 @@ osqp:
   check_termination: 5
   check_dualgap: false
   polishing: false
+  accept_max_iter_residual: 0.0   # at max_iter the QP counts as failed (0 = never accepted)
 
 reference:
   march_speed_floor_mps: 0.1      # marching along the plan in time never stalls
@@ -127,8 +128,15 @@ acc:
   osqp:
     eps_abs: 1.0e-4
     eps_rel: 1.0e-4
+    rho: 0.1
+    sigma: 1.0e-6
+    alpha: 1.6
+    adaptive_rho: true
     adaptive_rho_interval: 25
     scaling: 0
+    check_termination: 5
+    check_dualgap: false
+    polishing: false
     # iteration budget (benchmarks/bench_acc_budget.py): at 150 iterations the accepted
     # iterate's first command is within 0.06 m/s^2 of the exact QP solution on the T4 stream
     max_iter: 150

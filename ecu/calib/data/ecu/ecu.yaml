@@ -67,6 +67,11 @@ tactical:                         # paper sec. 4.1-4.2 (ecu/tactical/state_machi
   headway_speed_floor_mps: 5.0    # headway = gap / max(v, 5 m/s): slow behind a stopped car is following
   overtaking_enabled: true
 
+objects:                         # the footprint assumed for a radar-tracked object (the radar
+                                  # reports the range to its rear, no size): its centre is half
+  length_m: 4.8                   # the length beyond; tactical gaps and the planner's obstacle
+  width_m: 1.9                    # box use it (ecu/calib/ecu_config.py ObjectParams)
+
 safe_stop:
   decel_mps2: 2.0
   jerk_mps3: 2.5

@@ -54,10 +54,12 @@ planning:
       sigma: 1.0e-6
       alpha: 1.6
       scaling: 10
+      adaptive_rho: true
       adaptive_rho_interval: 25  # fixed interval (the time-based default is not reproducible)
       check_termination: 5
       check_dualgap: true        # OSQP's default: the duality gap is part of termination
       polishing: false
+      accept_max_iter_residual: 0.0  # at max_iter the plan counts as failed
 
   speed:                         # free-driving speed plan, eqs. 20-28 (ecu/planning/speed.py)
     accel_max_mps2: 1.5          # comfort acceleration (paper Test 3: ax in [-2, 1.5])
@@ -82,10 +84,12 @@ planning:
       sigma: 1.0e-6
       alpha: 1.6
       scaling: 10
+      adaptive_rho: true
       adaptive_rho_interval: 25
       check_termination: 5
       check_dualgap: true
       polishing: true
+      accept_max_iter_residual: 0.0
 
   lane_change:                   # Table 1 profile (ecu/planning/lane_change.py)
     anchor_distance_m: 20.0      # the 20 m of Table 1 at both ends of the ramp
