@@ -1,17 +1,16 @@
 """ECU process benchmark: the whole 20 ms cycle against a recorded input stream.
 
 Feeds the vehicle frames of a recorded log (default: the replay reference, 15 s of paper
-Test 4: following, lane change) to the real ``EcuApp`` in lockstep through
-:class:`ecu.runtime.replay.ReplayBus`, and measures every cycle's compute time (receive,
-supervision,
-tactical, ACC, planning hand-off, MPC, monitor, actuation, transmit; the planner itself runs
-in its worker process as in the product). Reports median / p99 / max and the cycles that would
-have missed a 20 ms deadline, as JSON and a text table.
+Test 4: following, lane change) to the real ``EcuApp`` in replay mode (lockstep on
+:class:`ecu.runtime.replay.ReplayBus`), and measures every cycle's compute time (receive,
+supervision, tactical, ACC, planning hand-off, MPC, monitor, actuation, transmit; the planner
+itself runs in its worker process as in the product). Reports median / p99 / max and the
+cycles that would have missed a 20 ms deadline, as JSON and a text table.
 
     python benchmarks/bench_ecu.py [--log LOG] [--runs 3] [--scenario NAME] [--json-only]
 
-Also reported: the same figures per stage (``ecu.runtime.app.CYCLE_STAGES``: rx, tactical, planning
-hand-off, control, tx, from ``EcuApp.stats.stage_s``), the receive-side decode time
+Also reported: the same figures per stage (``ecu.core.CYCLE_STAGES``: rx, tactical, planning
+hand-off, control, tx, from ``EcuCore.stats.stage_s``), the receive-side decode time
 (``rx_decode``: in lockstep every frame is decoded as it arrives, before the cycle it feeds,
 so it is timed around ``RxLayer.handle`` and added here; in realtime it is inside the cycle),
 and the planner worker's own compute time per plan. ``--scenario`` takes the ECU's arguments
@@ -33,19 +32,23 @@ import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from benchmarks.bench_stats import median, percentile  # noqa: E402
 from benchmarks.suite import summary  # noqa: E402
 from dbc.codec import CanDatabase  # noqa: E402
 from ecu.calib.ecu_config import load_ecu_config  # noqa: E402
 from ecu.calib.road import load_road  # noqa: E402
 from ecu.calib.vehicle import load_vehicle  # noqa: E402
 from ecu.cli import build_parser, overrides_from  # noqa: E402
-from ecu.runtime.app import CYCLE_STAGES, EcuApp  # noqa: E402
+from ecu.core import CYCLE_STAGES  # noqa: E402
+from ecu.runtime.app import EcuApp, RunMode  # noqa: E402
+from ecu.runtime.config import resolve_config  # noqa: E402
 from ecu.runtime.replay import ReplayBus, read_frames  # noqa: E402
 from hil_tests.replay import REFERENCE_DIR, SCENARIO  # noqa: E402
 
@@ -70,13 +73,13 @@ class _TimedApp(EcuApp):
             finally:
                 self._decode_s += timer() - t0
 
-        self.rx.handle = timed_handle
+        self.rx.handle = timed_handle  # type: ignore[method-assign]  # timed, same behaviour
 
-    def cycle(self, now_s: float, step_echo: int, t_start: float) -> None:
-        super().cycle(now_s, step_echo, t_start)
+    def cycle(self, now_s: float, step_echo: int, t_start: float, stall_s: float = 0.0) -> None:
+        super().cycle(now_s, step_echo, t_start, stall_s)
         self.cycle_times_s.append(self.stats.compute_s)
         for k in CYCLE_STAGES:
-            self.stage_times_s[k].append(self.stats.stage_s.get(k, 0.0))
+            self.stage_times_s[k].append(self.core.stats.stage_s.get(k, 0.0))
         self.decode_times_s.append(self._decode_s)  # frames decoded since the last cycle
         self._decode_s = 0.0
         self.qp_solve_times_s.append(self.stats.qp_solve_s)
@@ -93,7 +96,7 @@ def scenario_ecu_args(name: str) -> list[str]:
     return ["--map", str(Path(sc.map_path).resolve()), *ecu.cli_args(Path(sc.source_dir))]
 
 
-def run_detailed(log: Path, meta: dict, max_seconds: float | None = None) -> dict[str, list]:
+def run_detailed(log: Path, meta: dict, max_seconds: float | None = None) -> dict[str, Any]:
     """One replay of ``log``; per-cycle times [s] of the cycle, each stage, the rx decode and
     the MPC's QP solve, and the planner worker's compute time per plan (first cycle dropped:
     it builds the MPC)."""
@@ -106,13 +109,13 @@ def run_detailed(log: Path, meta: dict, max_seconds: float | None = None) -> dic
     opt = build_parser().parse_args(list(meta["ecu_args"]))  # parsed as ``ecu`` parses them
     bus = ReplayBus(frames, own)
     try:
+        ecu_config = load_ecu_config(REPO / opt.config) if opt.config else load_ecu_config()
         app = _TimedApp(
-            load_ecu_config(REPO / opt.config) if opt.config else load_ecu_config(),
+            resolve_config(ecu_config, overrides_from(opt), lockstep=True),
             load_vehicle(REPO / "ecu/calib/data/vehicles/e_class_sedan.yaml"),
             load_road(REPO / opt.map),
             bus,
-            lockstep=True,
-            overrides=overrides_from(opt),
+            mode=RunMode.REPLAY,
             log=io.StringIO(),
         )
         app.run()
@@ -138,7 +141,7 @@ def run_detailed(log: Path, meta: dict, max_seconds: float | None = None) -> dic
         "qp_solve": app.qp_solve_times_s[1:],
         "plan": list(app.planner.stats.compute_times_s),
         "deadline_misses": app.stats.deadline_misses,
-        "fallback_cycles": app.stats.fallback_cycles,
+        "fallback_cycles": app.core.stats.fallback_cycles,
     }
 
 
@@ -170,10 +173,10 @@ def main(argv: list[str] | None = None) -> int:
         "runs": args.runs,
         "cycles": int(ms.size),
         "cycle_compute_ms": {
-            "p50": float(np.median(ms)),
-            "p99": float(np.percentile(ms, 99)),
+            "p50": median(ms),
+            "p99": percentile(ms, 99),
             "max": float(ms.max()),
-            "per_run_p50": [float(np.median(r)) for r in runs],
+            "per_run_p50": [median(r) for r in runs],
         },
         "deadline_misses_20ms": int(np.sum(ms > 20.0)),
         "over_budget_18ms": int(np.sum(ms > 18.0)),

@@ -32,11 +32,17 @@ from dbc.cli_util import (  # noqa: E402
     parse_cli,
     report_option_errors,
 )
+from ecu.calib.bundled import default_vehicle_file  # noqa: E402
 
 if TYPE_CHECKING:
-    from ecu.runtime.app import Overrides
+    from tempfile import TemporaryDirectory
+    from typing import TextIO
 
-REPO = Path(__file__).resolve().parents[1]
+    import can
+
+    from ecu.calib.ecu_config import EcuConfig
+    from ecu.runtime.app import EcuApp, RunMode
+    from ecu.runtime.config import Overrides
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,13 +53,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--bus", default=DEFAULT_BUS_SPEC, help="bus spec (default: %(default)s)")
     p.add_argument(
-        "--vehicle", type=Path, default=REPO / "ecu/calib/data/vehicles/e_class_sedan.yaml",
+        "--vehicle", type=Path, default=default_vehicle_file(),
         help="vehicle calibration (default: %(default)s)",
     )  # fmt: skip
     p.add_argument("--map", type=Path, required=True, help="road map YAML")
     p.add_argument(
         "--config", type=Path, default=None, help="ECU calibration (ecu/calib/data/ecu/ecu.yaml)"
     )
+    p.add_argument(
+        "--set", action="append", default=[], metavar="PATH=VALUE",
+        help="one calibration value by dotted path (repeatable): ecu.*, control.*, planning.* "
+        "(e.g. control.acc.accel_min_mps2=-3.5; ecu/calib/overrides.py)",
+    )  # fmt: skip
     p.add_argument("--lockstep", action="store_true", help="one cycle per SIM_Sync frame")
     p.add_argument("--max-speed", type=float, default=None, help="maximum speed [m/s]")
     p.add_argument("--max-lat-accel", type=float, default=None, help="lateral accel limit [m/s^2]")
@@ -82,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def overrides_from(args: argparse.Namespace) -> Overrides:
     """The per-run settings of a parsed ``ecu`` command line (absent: the calibration's)."""
-    from ecu.runtime.app import Overrides
+    from ecu.runtime.config import Overrides
 
     return Overrides(
         desired_speed_mps=args.max_speed,
@@ -92,6 +103,15 @@ def overrides_from(args: argparse.Namespace) -> Overrides:
         planning=not args.no_planning,
         overtaking=not args.no_overtaking,
     )
+
+
+def run_mode(args: argparse.Namespace) -> RunMode:
+    """``--replay``: replay (lockstep on the log); ``--lockstep``; else realtime."""
+    from ecu.runtime.app import RunMode
+
+    if args.replay is not None:
+        return RunMode.REPLAY
+    return RunMode.LOCKSTEP if args.lockstep else RunMode.REALTIME
 
 
 MAX_DURATION_S = 1e6
@@ -141,44 +161,71 @@ def _replay_frames(args: argparse.Namespace):
     return frames, own
 
 
+def _calibration(args: argparse.Namespace) -> tuple[EcuConfig, TemporaryDirectory[str] | None]:
+    """The ECU calibration of the command line: ``--config`` (or the shipped one) with the
+    ``--set`` values applied, and the folder of the patched copies (None without ``--set``),
+    which the caller keeps until the configuration is resolved (the control and planning
+    files are read from it)."""
+    from ecu.calib.ecu_config import DEFAULT_ECU_CONFIG, load_ecu_config
+
+    cfg_path = args.config or DEFAULT_ECU_CONFIG
+    calib_dir = None
+    if args.set:
+        import tempfile
+
+        from ecu.calib.overrides import materialise, parse_sets
+
+        calib_dir = tempfile.TemporaryDirectory(prefix="ecu-set-")
+        cfg_path = materialise(cfg_path, parse_sets(args.set), Path(calib_dir.name))
+    return load_ecu_config(cfg_path), calib_dir
+
+
+def _open(args: argparse.Namespace) -> tuple[can.BusABC, TextIO | None]:
+    """The bus (``--replay``: the replay bus on the log) and the replay's output file."""
+    if args.replay is None:
+        return open_bus(args.bus), None
+    from ecu.runtime.replay import ReplayBus
+
+    frames, own = _replay_frames(args)
+    out_file = args.out.open("w") if args.out is not None else None
+    return ReplayBus(frames, own, out=out_file), out_file
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_cli(build_parser(), argv)
     code = report_option_errors("ecu", option_errors(args))
     if code is not None:
         return code
-    from ecu.calib.ecu_config import DEFAULT_ECU_CONFIG, load_ecu_config
     from ecu.calib.loader import ConfigError
     from ecu.runtime.app import build_app
 
-    out_file = None
     try:
-        cfg = load_ecu_config(args.config or DEFAULT_ECU_CONFIG)
-        if args.replay is not None:
-            from ecu.runtime.replay import ReplayBus
-
-            frames, own = _replay_frames(args)
-            out_file = args.out.open("w") if args.out is not None else None
-            bus = ReplayBus(frames, own, out=out_file)
-            args.lockstep = True
-        else:
-            bus = open_bus(args.bus)
+        cfg, calib_dir = _calibration(args)  # the --set copies are kept until the ECU exits
+        bus, out_file = _open(args)
     except (ConfigError, BusSpecError, ValueError) as exc:
         print(f"ecu: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
-        what = args.out if out_file is None and args.out is not None else args.replay
+        what = args.out if args.out is not None else args.replay
         print(f"ecu: cannot open {exc.filename or what}: {exc.strerror}", file=sys.stderr)
         return 2
-    overrides = overrides_from(args)
     try:
         app = build_app(
-            cfg, str(args.vehicle), str(args.map), bus, lockstep=args.lockstep,
-            overrides=overrides, planner_mode=args.planner_worker,
+            cfg, str(args.vehicle), str(args.map), bus, mode=run_mode(args),
+            overrides=overrides_from(args), planner_mode=args.planner_worker,
         )  # fmt: skip
     except ConfigError as exc:
         print(f"ecu: {exc}", file=sys.stderr)
         bus.shutdown()
         return 2
+    _run(app, args, bus, out_file)
+    del calib_dir
+    ignore_late_stop_signals()
+    return 0
+
+
+def _run(app: EcuApp, args: argparse.Namespace, bus: can.BusABC, out_file: TextIO | None) -> None:
+    """Run the ECU until stopped (SIGINT, SIGTERM), the duration or the replayed log ends."""
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: app.stop())
     from ecu.io.rx import SentFrameCounter
@@ -192,8 +239,6 @@ def main(argv: list[str] | None = None) -> int:
             out_file.close()
         # the HIL runner's frame accounting: every frame this process put on the bus
         print(json.dumps({"event": "frames_sent", "count": sent.count}), flush=True)
-    ignore_late_stop_signals()
-    return 0
 
 
 if __name__ == "__main__":

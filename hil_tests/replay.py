@@ -23,12 +23,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dbc.codec import CanDatabase
+from ecu.calib.bundled import resource_dir
 from ecu.runtime.replay import read_frames
 
-REFERENCE_DIR = Path(__file__).with_name("reference")
+REFERENCE_DIR = resource_dir("hil_tests", "reference")
 SCENARIO = "t4_overtake_straight"
 BIN = Path(sys.executable).parent
-REPO = Path(__file__).resolve().parents[1]
+REPO = resource_dir("ecu").parent
+"""The folder holding the packages (a checkout or site-packages): the reference's map path
+is relative to it."""
 
 
 def ecu_ids(db: CanDatabase) -> set[int]:

@@ -1,4 +1,6 @@
-"""The ECU process cycle on python-can's virtual bus: supervision reactions, status frames.
+"""The ECU process cycle (:class:`ecu.runtime.app.EcuApp`: rx -> core -> tx) on python-can's
+virtual bus: supervision reactions to corrupted frames, status frames, the transmit phase.
+The core's logic without a bus: tests/test_ecu_core.py.
 
 A test-side vehicle node sends every frame the ECU consumes (as the plant would, for a car
 cruising in lane 0 of the T4 road); the ECU's cycle is driven with an injected time. Faults are
@@ -21,7 +23,9 @@ from dbc.codec import CanDatabase, FramePacker, FrameParser, e2e_crc
 from ecu.calib.ecu_config import load_ecu_config
 from ecu.calib.road import load_road
 from ecu.calib.vehicle import load_vehicle
-from ecu.runtime.app import EcuApp
+from ecu.io.carcontroller import MONITOR_LIMIT_SIGNALS
+from ecu.runtime.app import EcuApp, RunMode
+from ecu.runtime.config import resolve_config
 from ecu.safety.supervision import ControllerState, FaultCode
 from tests.conftest import REPO, FakeClock
 
@@ -77,7 +81,7 @@ class VehicleNode:
             data[5] ^= 0x10
             frame.data = data
         elif name in self.out_of_range:
-            frame.data = _beyond_maximum(frame.data, name)
+            frame.data = bytearray(_beyond_maximum(bytes(frame.data), name))
         self.bus.send(frame)
 
 
@@ -102,7 +106,8 @@ def rig():
     cfg = load_ecu_config()
     log = io.StringIO()
     app = EcuApp(
-        cfg, VEHICLE, ROAD, ecu_bus, lockstep=False, planner_mode="inline", log=log,
+        resolve_config(cfg, lockstep=False), VEHICLE, ROAD, ecu_bus, mode=RunMode.REALTIME,
+        planner_mode="inline", log=log,
         timer=lambda: 0.0,  # compute time is not under test: never "late"
     )  # fmt: skip
     node = VehicleNode(veh_bus)
@@ -112,7 +117,7 @@ def rig():
     )
     frames: list[tuple[int, str, dict]] = []
 
-    def run(n: int) -> dict:
+    def run(n: int) -> dict | None:
         status = None
         for _ in range(n):
             k = state["step"]
@@ -144,7 +149,7 @@ def test_engages_and_drives_in_lane(rig):
     events = [json.loads(x) for x in log.getvalue().splitlines()]
     assert any(e["event"] == "controller_state" and e["state"] == "ACTIVE" for e in events)
     # straight road, on the lane centre: steering stays near zero
-    assert abs(app._last_cmd[0]) < math.radians(2.0)
+    assert abs(app.core.last_cmd[0]) < math.radians(2.0)
 
 
 @pytest.mark.parametrize(
@@ -170,7 +175,7 @@ def test_input_faults_give_the_specified_state_and_counter(rig, fault, message, 
     if fault == "out_of_range":
         assert totals["range"] >= 5
     if fault == "skip":
-        assert app.supervisor.monitors[message].timeouts == 1
+        assert app.core.supervisor.monitors[message].timeouts == 1
 
 
 def test_counter_jumps_are_counted_and_tolerated_below_the_threshold(rig):
@@ -192,7 +197,7 @@ def test_recovers_from_radar_loss_after_good_frames(rig):
     run(60)
     node.skip.add("RADAR_Header")
     assert ControllerState(int(run(20)["ControllerState"])) == ControllerState.DEGRADED
-    assert not app.tactical.overtaking_allowed
+    assert not app.core.tactical.overtaking_allowed
     node.skip.clear()
     st = run(60)  # 10 good scans = 0.5 s
     assert ControllerState(int(st["ControllerState"])) == ControllerState.ACTIVE
@@ -217,16 +222,17 @@ def test_an_adopted_plan_is_sent_as_eight_points_in_the_cycle_it_takes_effect(ri
     first, then 0.25 s apart at the planned speed; PlanSeq +1 per plan; at most one plan per
     the DBC's 100 ms (the bus-load budget)."""
     app, _, run, _ = rig
+    core = app.core
     adopted = []
-    collect = app._collect_plan
+    collect = core.collect_plan
 
     def spy(wait):
-        before = app.plan
+        before = core.plan
         collect(wait)
-        if app.plan is not before:
-            adopted.append(app.stats.plans_adopted)
+        if core.plan is not before:
+            adopted.append(core.stats.plans_adopted)
 
-    app._collect_plan = spy
+    core.collect_plan = spy
     run(60)
     points = [(k, v) for k, name, v in run.frames if name == "ADAS_PlanPoint"]
     by_step: dict[int, list[dict]] = {}
@@ -251,78 +257,28 @@ def test_an_adopted_plan_is_sent_as_eight_points_in_the_cycle_it_takes_effect(ri
         np.testing.assert_allclose(np.diff(s), 0.125 * (speed[1:] + speed[:-1]), atol=0.1)
         np.testing.assert_allclose([v["PointOffset"] for v in burst], -1.875, atol=0.05)
     # every adopted plan was reported here (one per 100 ms): consecutive PlanSeq
-    assert np.all(np.diff(seqs) == 1) and seqs[-1] == app.stats.plans_adopted - 1
-    assert len(adopted) == app.stats.plans_adopted == app.stats.plan_reports
-
-
-def test_a_plan_adopted_within_100ms_of_the_last_report_is_not_sent(rig):
-    """Bus-load budget: a second plan within the PlanPoint cycle time is skipped (never
-    deferred to a later cycle); PlanSeq counts it, so the next report shows the gap."""
-    app, _, run, _ = rig
-    run(60)
-    now = 60 * 0.02
-    app._plan_report_s = now - 0.06
-    app._plan_report_due = True
-    assert app._plan_point_values(now) == []
-    assert not app._plan_report_due  # not deferred
-    app.stats.plans_adopted += 1  # the skipped plan
-    app._plan_report_due = True
-    vals = app._plan_point_values(now + 0.04)
-    assert [v["PointIndex"] for v in vals] == list(range(8))
-    assert {v["PlanSeq"] for v in vals} == {(app.stats.plans_adopted - 1) % 256}
-    assert app._plan_point_values(now + 0.2) == []  # no new plan adopted: nothing to send
-    app.stats.plans_adopted = 257
-    app._plan_report_due = True
-    assert app._plan_point_values(now + 0.3)[0]["PlanSeq"] == 0  # wraps 255 -> 0
+    assert np.all(np.diff(seqs) == 1) and seqs[-1] == core.stats.plans_adopted - 1
+    assert len(adopted) == core.stats.plans_adopted == core.stats.plan_reports
 
 
 def test_diag_pages_rotate_through_all_seven(rig):
     app, _, run, _ = rig
-    app.stats.monitor_interventions = 70_000  # saturates at 65535
-    limits = dict(zip(app.stats.monitor_limits, range(11, 17), strict=True))
-    app.stats.monitor_limits.update(limits)
+    stats = app.core.stats
+    stats.monitor_interventions = 70_000  # saturates at 65535
+    by_flag = dict(zip(stats.monitor_limits, range(11, 17), strict=True))
+    stats.monitor_limits.update(by_flag)
+    limits = {name: by_flag[flag] for name, flag in MONITOR_LIMIT_SIGNALS.items()}
     run(15)
     diag = [v for _, name, v in run.frames if name == "ADAS_Diag"]
     assert [int(v["DiagPage"]) for v in diag] == [k % 7 for k in range(15)]
     last = {int(v["DiagPage"]): v for v in diag}
     assert last[4]["MonitorInterventions"] == 65535
-    assert app.stats.monitor_limits == limits  # no clip in these cycles
+    assert stats.monitor_limits == by_flag  # no clip in these cycles
     for page, names in {4: ("MonSteerAngle", "MonSteerRate"),
                         5: ("MonLatAccel", "MonLatJerk", "MonTorque"),
                         6: ("MonTorqueRate",)}.items():  # fmt: skip
         for name in names:
             assert last[page][name] == limits[name]
-
-
-def test_monitor_interventions_count_clips_of_engaged_cycles_only(rig):
-    """A clip in shadow mode (disengaged) or the fallback chain's choice of source is no
-    intervention; each engaged cycle the monitor clipped counts once, and once per limit."""
-    from dataclasses import replace
-
-    from ecu.safety.monitor import LimitFlag
-
-    app, _, run, _ = rig
-    calls = {"engaged": 0, "shadow": 0}
-    step = app.controller.step
-
-    def clipping_step(*args, **kwargs):
-        out = step(*args, **kwargs)
-        calls["engaged" if app._engaged else "shadow"] += 1
-        return replace(out, limit_flags=LimitFlag.LATERAL_JERK | LimitFlag.STEER_RATE)
-
-    app.controller.step = clipping_step
-    run(60)
-    assert calls["engaged"] > 0
-    assert app.stats.monitor_interventions == calls["engaged"]
-    lim = app.stats.monitor_limits
-    assert lim["MonLatJerk"] == lim["MonSteerRate"] == calls["engaged"]
-    assert lim["MonTorque"] == lim["MonSteerAngle"] == 0
-    n = app.stats.monitor_interventions
-    app._count_monitor(LimitFlag.SPEED_IMPLAUSIBLE)
-    app._count_monitor(LimitFlag.NONE)
-    assert app.stats.monitor_interventions == n
-    app._count_monitor(LimitFlag.TORQUE_RATE | LimitFlag.SPEED_IMPLAUSIBLE)
-    assert app.stats.monitor_interventions == n + 1 and lim["MonTorqueRate"] == 1
 
 
 def test_disengage_frame_on_shutdown(rig):
@@ -404,7 +360,10 @@ def test_a_realtime_overrun_is_logged_with_where_the_time_went(capfd):
     base = load_ecu_config()
     cfg = replace(base, loop=replace(base.loop, stall_trace_s=0.025))
     log = io.StringIO()
-    app = EcuApp(cfg, VEHICLE, ROAD, ecu_bus, lockstep=False, planner_mode="inline", log=log)
+    app = EcuApp(
+        resolve_config(cfg, lockstep=False), VEHICLE, ROAD, ecu_bus, mode=RunMode.REALTIME,
+        planner_mode="inline", log=log,
+    )  # fmt: skip
     real_cycle, calls = app.cycle, {"n": 0}
 
     def cycle(*args, **kwargs):

@@ -1,13 +1,13 @@
 """Cycle-level fuzz of the ECU (DESIGN.md §9, issue #23 item 1): no frame, however valid its
 CRC, may crash or stall the 20 ms loop.
 
-Hypothesis drives the ECU's real cycle (:meth:`ecu.runtime.app.EcuApp.cycle`, on python-can's
-virtual
-bus, as ``tests/test_ecu_app.py`` does) with E2E-valid frames of every message the ECU
-consumes, whose decoded values are arbitrary within the DBC ranges: the range edges, zero,
-any value between, poses anywhere (on, near and far off the map), speeds up to the DBC's
-limits in either direction, radar objects in every slot, and "NaN-equivalent" raw patterns
-(all bits of a signal set, with a valid CRC). Frames may also be missing. Asserted:
+Hypothesis drives the ECU's real cycle (:meth:`ecu.runtime.app.EcuApp.cycle`: receive layer,
+core, transmit, on python-can's virtual bus, as ``tests/test_ecu_app.py`` does) with E2E-valid
+frames of every message the ECU consumes, whose decoded values are arbitrary within the DBC
+ranges: the range edges, zero, any value between, poses anywhere (on, near and far off the
+map), speeds up to the DBC's limits in either direction, radar objects in every slot, and
+"NaN-equivalent" raw patterns (all bits of a signal set, with a valid CRC). Frames may also be
+missing. Asserted:
 
 * no exception leaves the cycle, and none is raised inside it either: the input guards (the
   codec's range check, the plausibility checks of :mod:`ecu.safety.plausibility`) handle every input
@@ -39,7 +39,9 @@ from dbc.codec import CanDatabase, FramePacker, FrameParser, e2e_crc
 from ecu.calib.ecu_config import load_ecu_config
 from ecu.calib.road import load_road
 from ecu.calib.vehicle import load_vehicle
-from ecu.runtime.app import EcuApp
+from ecu.core import EcuCore
+from ecu.runtime.app import EcuApp, RunMode
+from ecu.runtime.config import resolve_config
 from ecu.safety.monitor import OutputMonitor
 from ecu.safety.plausibility import InputPlausibility
 from ecu.safety.supervision import ControllerState, FaultCode
@@ -193,7 +195,7 @@ def _all_ones(frame: can.Message, message: str, signal: str) -> None:
     word = int.from_bytes(frame.data, "little") | (((1 << sig.length) - 1) << sig.start)
     data = bytearray(word.to_bytes(8, "little"))
     data[0] = e2e_crc(data, DB.specs[message].data_id)
-    frame.data = bytes(data)
+    frame.data = data
 
 
 @dataclass
@@ -223,8 +225,8 @@ def ecu(config=FAST):
     veh_bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     err = io.StringIO()
     app = EcuApp(
-        config, VEHICLE, ROAD, ecu_bus, lockstep=False, planner_mode="inline",
-        log=io.StringIO(), timer=lambda: 0.0, err=err,
+        resolve_config(config, lockstep=False), VEHICLE, ROAD, ecu_bus, mode=RunMode.REALTIME,
+        planner_mode="inline", log=io.StringIO(), timer=lambda: 0.0, err=err,
     )  # fmt: skip
     try:
         yield app, veh_bus, err
@@ -277,12 +279,12 @@ def drive(warm: int, cycles: list[list[Frame]], config=FAST) -> Outcome:
             out.statuses.append(statuses)
             out.steer.append(steer)
             enabled = bool(steer) and int(steer[-1]["SteerReqEnable"]) == 1
-            last = app._last_out
+            last = app.core.last_out
             out.wheel_torque.append(last.wheel_torque_nm if enabled and last else None)
-        out.exceptions = app.stats.cycle_exceptions
+        out.exceptions = app.core.stats.cycle_exceptions
         out.implausible = app.rx.implausible_total
         out.err = err.getvalue()
-        out.monitor = app.controller.monitor
+        out.monitor = app.core.controller.monitor
     return out
 
 
@@ -293,6 +295,21 @@ def violations(out: Outcome) -> list[str]:
         bad.append(f"exception escaped the cycle: {out.escaped!r}")
     if out.exceptions:
         bad.append(f"{out.exceptions} exception(s) caught inside the cycle:\n{out.err}")
+    bad += _command_violations(out)
+    if out.off_map_run >= CONFIG.supervision.errors_to_invalid and out.statuses:
+        st_ = out.statuses[-1][0]
+        state, code = ControllerState(int(st_["ControllerState"])), FaultCode(int(st_["FaultCode"]))
+        if code == FaultCode.NONE or state in (ControllerState.ACTIVE, ControllerState.DEGRADED):
+            bad.append(f"{out.off_map_run} poses off the map, yet {state.name}/{code.name}")
+    if out.implausible < out.off_map_frames:
+        bad.append(f"{out.off_map_frames} poses off the map, {out.implausible} rejected")
+    return bad
+
+
+def _command_violations(out: Outcome) -> list[str]:
+    """One status frame per cycle echoing its step; enabled commands within the monitor's
+    limits (angle and its step, wheel torque and its step)."""
+    bad = []
     mon = out.monitor
     assert mon is not None
     prev_steer = prev_torque = None
@@ -306,25 +323,31 @@ def violations(out: Outcome) -> list[str]:
             prev_steer = prev_torque = None
             continue
         a = steer[0]["SteerWheelAngleReq"]
-        if abs(a) > mon.steer_max + STEER_RESOLUTION_RAD:
-            bad.append(f"cycle {k}: steering request {math.degrees(a):.2f} deg beyond the limit")
-        if prev_steer is not None and abs(a - prev_steer) > mon.steer_step + STEER_RESOLUTION_RAD:
-            bad.append(f"cycle {k}: steering step {math.degrees(a - prev_steer):.2f} deg")
         t = out.wheel_torque[k]
-        if t is None or not mon.lim.wheel_torque_min_nm <= t <= mon.lim.wheel_torque_max_nm:
-            bad.append(f"cycle {k}: wheel torque {t} outside the monitor's range")
-        elif prev_torque is not None and not (
-            -mon.torque_down - 1e-6 <= t - prev_torque <= mon.torque_up + 1e-6
-        ):
-            bad.append(f"cycle {k}: wheel torque step {t - prev_torque:.1f} N m")
+        bad += _limit_violations(k, mon, a, prev_steer, t, prev_torque)
         prev_steer, prev_torque = a, t
-    if out.off_map_run >= CONFIG.supervision.errors_to_invalid and out.statuses:
-        st_ = out.statuses[-1][0]
-        state, code = ControllerState(int(st_["ControllerState"])), FaultCode(int(st_["FaultCode"]))
-        if code == FaultCode.NONE or state in (ControllerState.ACTIVE, ControllerState.DEGRADED):
-            bad.append(f"{out.off_map_run} poses off the map, yet {state.name}/{code.name}")
-    if out.implausible < out.off_map_frames:
-        bad.append(f"{out.off_map_frames} poses off the map, {out.implausible} rejected")
+    return bad
+
+
+def _limit_violations(
+    k: int,
+    mon: OutputMonitor,
+    a: float,
+    prev_steer: float | None,
+    t: float | None,
+    prev_torque: float | None,
+) -> list[str]:
+    bad = []
+    if abs(a) > mon.steer_max + STEER_RESOLUTION_RAD:
+        bad.append(f"cycle {k}: steering request {math.degrees(a):.2f} deg beyond the limit")
+    if prev_steer is not None and abs(a - prev_steer) > mon.steer_step + STEER_RESOLUTION_RAD:
+        bad.append(f"cycle {k}: steering step {math.degrees(a - prev_steer):.2f} deg")
+    if t is None or not mon.lim.wheel_torque_min_nm <= t <= mon.lim.wheel_torque_max_nm:
+        bad.append(f"cycle {k}: wheel torque {t} outside the monitor's range")
+    elif prev_torque is not None and not (
+        -mon.torque_down - 1e-6 <= t - prev_torque <= mon.torque_up + 1e-6
+    ):
+        bad.append(f"cycle {k}: wheel torque step {t - prev_torque:.1f} N m")
     return bad
 
 
@@ -445,16 +468,14 @@ def test_the_fuzzer_fails_without_the_cycle_guard(monkeypatch):
     off-map points, as issue #23's crash, with the plausibility check removed so that such a
     point gets there) is caught and counted (INTERNAL_ERROR) with the cycle's catch-all in
     place (the fuzzer fails: CycleExceptions > 0) and escapes once the catch-all is removed."""
-    import ecu.runtime.app as app_module
-
-    real = app_module.EcuApp.road_pose
+    real = EcuCore.road_pose
 
     def planted(self, st_):
         if not -100.0 <= st_.x_m <= ROAD.length_m + 100.0 or abs(st_.y_m) > 13.75:
             raise ValueError("heading of a non-finite station")  # what issue #23 saw
         return real(self, st_)
 
-    monkeypatch.setattr(app_module.EcuApp, "road_pose", planted)
+    monkeypatch.setattr(EcuCore, "road_pose", planted)
     monkeypatch.setattr(InputPlausibility, "check", lambda self, name, values, now_s: None)
 
     def caught(run_):
@@ -463,7 +484,7 @@ def test_the_fuzzer_fails_without_the_cycle_guard(monkeypatch):
 
     engaged, cycles = find(implausible_runs(), caught, settings=MUTANT_SEARCH)
     assert any("exception" in v for v in loc_violations(engaged, cycles))
-    monkeypatch.setattr(app_module.EcuApp, "cycle", app_module.EcuApp._cycle)
+    monkeypatch.setattr(EcuApp, "cycle", EcuApp._cycle)
     assert drive(WARM_ENGAGED if engaged else 0, cycles, CONFIG).escaped is not None
 
 
@@ -473,14 +494,13 @@ def test_a_raising_stage_is_contained_counted_and_reported(guarded, monkeypatch)
     stderr (not one per cycle), a count per cycle, FAULT / INTERNAL_ERROR in every status
     frame from then on, commands disabled, and the loop runs on (every cycle sends its
     frames). Without the catch-all the exception ends the loop."""
-    import ecu.runtime.app as app_module
 
     def boom(self, *args, **kwargs):
         raise ZeroDivisionError("planted")
 
-    monkeypatch.setattr(app_module.EcuApp, "_acc_step", boom)
+    monkeypatch.setattr(EcuCore, "_acc_step", boom)
     if not guarded:
-        monkeypatch.setattr(app_module.EcuApp, "cycle", app_module.EcuApp._cycle)
+        monkeypatch.setattr(EcuApp, "cycle", EcuApp._cycle)
     out = drive(10, [[Frame(n, v) for n, v in nominal(10 + i).items()] for i in range(5)], FAST)
     if not guarded:
         assert isinstance(out.escaped, ZeroDivisionError)

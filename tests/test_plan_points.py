@@ -1,4 +1,4 @@
-"""The adopted plan as timed points (ecu.io.plan_points): exact on the speed planner's
+"""The adopted plan as timed points (ecu.planning.plan_points): exact on the speed planner's
 constant-acceleration intervals, finite at standstill, the plan's end repeated."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ecu.io.plan_points import POINT_COUNT, POINT_SPACING_S, plan_points, sample_plan
 from ecu.planning.plan import Plan, PlanKind
+from ecu.planning.plan_points import POINT_COUNT, POINT_SPACING_S, plan_points, sample_plan
 
 TIMES = POINT_SPACING_S * np.arange(POINT_COUNT)
 S = np.arange(0.0, 200.0 + 1e-9, 2.0)

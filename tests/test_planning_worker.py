@@ -15,10 +15,10 @@ from ecu.planning.planner import (
     ExternalSpeedProfile,
     Planner,
     PlannerSetup,
-    PlannerWorker,
     PlanningRequest,
     RoadObstacle,
 )
+from ecu.runtime.planner_worker import PlannerWorker
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -90,7 +90,7 @@ def test_planner_kinds():
     assert p.target_lane == 1 and p.offset_m[-1] == pytest.approx(1.875, abs=0.05)
     # FOLLOW: the ACC profile is the speed plan (capped by the envelope), obstacles ignored
     ext = ExternalSpeedProfile(np.array([0.0, 500.0]), np.array([20.0, 14.0]))
-    lead = RoadObstacle(station_m=40.0, offset_m=-1.875, speed_mps=14.0)
+    lead = RoadObstacle(station_m=40.0, offset_m=-1.875, length_m=5.0, width_m=1.9, speed_mps=14.0)
     f = planner.plan(
         PlanningRequest(
             stamp_s=0,

@@ -1,1 +1,1 @@
-"""The bus edge of the ECU: frames to state (rx) and state to frames (tx)."""
+"""The bus edge of the ECU: frames to state (rx, carstate) and state to frames (carcontroller)."""

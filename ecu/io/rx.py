@@ -6,19 +6,25 @@ the ECU did not send are counted as spoofing. A frame the codec accepts passes t
 plausibility hook (:mod:`ecu.safety.plausibility`) before its values are kept: an implausible one is
 rejected like a corrupted frame (the supervisor counts it against its message) and counted.
 Nothing here raises on bus input.
+
+Supervision feed: each frame of a supervised message is judged good or rejected, to a
+:class:`SupervisionFeed`: a :class:`ecu.safety.supervision.Supervisor` directly, or (the ECU
+process) a :class:`VerdictLog` whose verdicts the core applies at its next step.
 """
 
 from __future__ import annotations
 
 import math
-from collections import Counter
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections import Counter, deque
+from collections.abc import Callable, Container, Iterable
+from typing import Protocol
 
 import can
 
 from dbc.codec import CanDatabase, FrameParser, Reject
-from ecu.safety.supervision import FaultCode, Supervisor
+from ecu.core import RadarTrack, Verdict
+from ecu.io.carstate import radar_tracks
+from ecu.safety.supervision import FaultCode
 
 _REJECT_FAULT = {
     Reject.CRC: FaultCode.INPUT_E2E,
@@ -29,14 +35,38 @@ _REJECT_FAULT = {
 }
 
 
-@dataclass(frozen=True)
-class RadarTrack:
-    """One radar object in the host frame (DBC RADAR_Object), SI units."""
+class SupervisionFeed(Protocol):
+    """Where the receive layer reports each frame of a supervised message."""
 
-    track_id: int
-    range_m: float
-    lateral_offset_m: float
-    rel_speed_mps: float
+    @property
+    def monitors(self) -> Container[str]: ...
+
+    def frame_ok(self, name: str, now_s: float) -> None: ...
+
+    def frame_rejected(self, name: str, now_s: float, code: FaultCode) -> None: ...
+
+
+class VerdictLog:
+    """A :class:`SupervisionFeed` that keeps the verdicts until :meth:`take` (at most
+    ``maxlen``, the oldest dropped: a run without steps for that long)."""
+
+    def __init__(self, supervised: Iterable[str], maxlen: int = 65536) -> None:
+        self.monitors = frozenset(supervised)
+        self._pending: deque[Verdict] = deque(maxlen=maxlen)
+
+    def frame_ok(self, name: str, now_s: float) -> None:
+        if name in self.monitors:
+            self._pending.append(Verdict(name, now_s, None))
+
+    def frame_rejected(self, name: str, now_s: float, code: FaultCode) -> None:
+        if name in self.monitors:
+            self._pending.append(Verdict(name, now_s, code))
+
+    def take(self) -> tuple[Verdict, ...]:
+        """The verdicts since the last call, in arrival order."""
+        out = tuple(self._pending)
+        self._pending.clear()
+        return out
 
 
 class RxLayer:
@@ -44,7 +74,7 @@ class RxLayer:
         self,
         bus: can.BusABC,
         database: CanDatabase,
-        supervisor: Supervisor,
+        supervisor: SupervisionFeed,
         node: str = "ADAS_ECU",
         plausibility: Callable[[str, dict[str, float], float], FaultCode | None] | None = None,
     ) -> None:
@@ -96,7 +126,7 @@ class RxLayer:
         self.received_at[d.name] = now_s
         if d.name == "RADAR_Object":
             self._radar_slots[int(d.values["ObjectIndex"])] = d.values
-            self._publish_radar()
+            self.radar_tracks = radar_tracks(self._radar_slots)
             return
         if d.name == "RADAR_Header":
             self._radar_slots.clear()
@@ -104,21 +134,6 @@ class RxLayer:
         if d.name == "SIM_Sync":
             self.sync_step = int(d.values["Step"])
         self.latest[d.name] = d.values
-
-    def _publish_radar(self) -> None:
-        tracks = []
-        for slot in sorted(self._radar_slots):
-            v = self._radar_slots[slot]
-            if int(v.get("Valid", 0)) == 1:
-                tracks.append(
-                    RadarTrack(
-                        track_id=int(v["TrackId"]),
-                        range_m=v["Range"],
-                        lateral_offset_m=v["LateralOffset"],
-                        rel_speed_mps=v["RelSpeed"],
-                    )
-                )
-        self.radar_tracks = tracks
 
     @property
     def spoofed_total(self) -> int:
@@ -132,9 +147,6 @@ class RxLayer:
 
     def reject_counts(self) -> Counter[Reject]:
         return self.parser.reject_totals()
-
-    def timeouts(self) -> int:
-        return sum(m.timeouts for m in self.supervisor.monitors.values())
 
 
 class SentFrameCounter:

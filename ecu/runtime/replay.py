@@ -19,7 +19,7 @@ from typing import Any, TextIO
 import can
 
 from dbc.bus.logger import format_candump_line
-from dbc.log.logtools import LogFrame, LogLineError, iter_log, open_log
+from dbc.log.reader import LogFrame, LogLineError, iter_log, open_log
 
 
 def read_frames(path: str | Path) -> tuple[list[LogFrame], list[LogLineError]]:
