@@ -107,11 +107,10 @@ from typing import Any, Literal
 
 import numpy as np
 
+from dbc.enums import ControllerState, FaultCode, TacticalState
 from ecu.calib.control_config import MonitorLimits
 from ecu.calib.ecu_config import DrivingParams
 from ecu.calib.loader import ConfigError, field_bounds, from_mapping, rng
-from ecu.safety.supervision import ControllerState, FaultCode
-from ecu.tactical.state_machine import TacticalState
 
 Intervals = tuple[tuple[float, float], ...]
 """Time intervals ``(t0, t1)`` on a run log's time base (simulated seconds in lockstep)."""
@@ -242,6 +241,23 @@ class EcuSection:
     """False: the tactical layer never changes lanes (pure following / ACC scenarios)."""
     config: str | None = None
     """An ECU calibration file other than ecu/calib/data/ecu/ecu.yaml (relative to the scenario)."""
+    calibration: dict[str, Any] = field(default_factory=dict)
+    """Single calibration values by dotted path, each passed as ``ecu --set PATH=VALUE``:
+    ``ecu.PATH`` in ecu/calib/data/ecu/ecu.yaml, ``control.PATH`` in control.yaml,
+    ``planning.PATH`` in planning.yaml (``{control.acc.accel_min_mps2: -3.5,
+    ecu.safe_stop.decel_mps2: 3.0}``); an unknown path or a value out of its range is the
+    calibration loader's error."""
+
+    def validate(self) -> None:
+        from ecu.calib.overrides import split_path
+
+        for path, value in self.calibration.items():
+            try:
+                split_path(path)
+            except ValueError as exc:
+                raise ConfigError(str(exc), field_path=f"calibration.{path}") from None
+            if value is None:
+                raise ConfigError("give a value", field_path=f"calibration.{path}")
 
     def cli_args(self, source_dir: Path) -> list[str]:
         """The ``ecu`` options that run the ECU as this section says (``--map`` aside); the
@@ -261,7 +277,22 @@ class EcuSection:
             args.append("--no-overtaking")
         if self.config is not None:
             args += ["--config", str((source_dir / self.config).resolve())]
+        for path, value in self.calibration.items():
+            args += ["--set", f"{path}={_yaml_scalar(value)}"]
         return args
+
+
+def _yaml_scalar(value: Any) -> str:
+    """``value`` as the YAML text ``ecu --set`` parses back to it (flow style, one line)."""
+    import yaml
+
+    return (
+        yaml.safe_dump(value, default_flow_style=True, width=10**6)
+        .strip()
+        .removesuffix("\n...")
+        .removesuffix("...")
+        .strip()
+    )
 
 
 KPI_NAMES = (

@@ -2,6 +2,7 @@
 
     hil run SCENARIO [--out DIR] [--lockstep | --realtime] [--bus SPEC]
     hil list
+    hil sweep FILE --out DIR [--workers N] [--backend local|ray] [--address ADDR]
     hil demo [--out DIR]    the bus demo (vehicle and ECU nodes exchanging DBC frames)
 
 ``hil run`` exits 0 only if every check of the scenario passed: 1 if one failed (or the bench
@@ -44,7 +45,10 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--out", type=Path, default=Path("out/bus-demo"))
     d.add_argument("--duration", type=float, default=3.0)
     sub.add_parser("list", help="list the bundled scenarios")
+    _add_sweep_parser(sub)
     args = parse_cli(p, argv)
+    if args.cmd == "sweep":
+        return sweep_main(args)
     if args.cmd == "list":
         from hil_tests.runner import SCENARIO_DIR, list_scenarios
         from plant_sim.scenario import load_scenario
@@ -129,6 +133,99 @@ def main(argv: list[str] | None = None) -> int:
     for f in res.report.get("figures", []):
         print(f"  figure:  {f}")
     return code
+
+
+def _add_sweep_parser(sub) -> None:
+    s = sub.add_parser(
+        "sweep", help="run a sweep file's cases (lockstep, in parallel, resumable)",
+        description="Run every case of a sweep file (docs/sweeps.md) as a lockstep 'hil run' "
+        "on its own private bus; finished cases (OUT/cases/ID/result.json of the same case) "
+        "are skipped. Exit 0: every case passed; 1: one did not; 2: a bad sweep file or "
+        "option; 130: interrupted.",
+    )  # fmt: skip
+    s.add_argument("sweep", help="a sweep YAML file (or a name in hil_tests/sweeps/)")
+    s.add_argument("--out", type=Path, required=True, help="output folder")
+    s.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local backend: cases run at once (default: CPUs / 2, at least 1)",
+    )
+    s.add_argument("--backend", choices=("local", "ray"), default="local")
+    s.add_argument(
+        "--address",
+        default=None,
+        help="ray: an existing cluster (ray://HOST:10001, auto); default a local one",
+    )
+    s.add_argument(
+        "--cpus-per-case",
+        type=float,
+        default=2.0,
+        help="ray: the CPUs each case's task requests (default: %(default)s)",
+    )
+    s.add_argument(
+        "--shared",
+        action="store_true",
+        help="ray: OUT is on a path every node sees (tasks write their cases there)",
+    )
+    s.add_argument(
+        "--rerun-errors",
+        action="store_true",
+        help="run finished cases that ended in error or timeout again",
+    )
+    s.add_argument("--fresh", action="store_true", help="run every case again")
+    s.add_argument("--no-figures", action="store_true", help="no heat maps")
+    s.add_argument("--check", action="store_true",
+                   help="only validate the sweep file and list its cases")  # fmt: skip
+
+
+def sweep_main(args) -> int:
+    import os
+
+    from hil_tests.sweep import SweepError, expand, load_sweep
+
+    workers = args.workers if args.workers is not None else max(1, (os.cpu_count() or 2) // 2)
+    code = report_option_errors("hil", [
+        number_option_error("--workers", workers, ge=1, le=1024),
+        number_option_error("--cpus-per-case", args.cpus_per_case, gt=0, le=1024),
+    ])  # fmt: skip
+    if code is not None:
+        return code
+    if args.backend != "ray" and (args.address or args.shared):
+        print("hil: --address and --shared are options of --backend ray", file=sys.stderr)
+        return 2
+    from ecu.calib.loader import ConfigError
+
+    try:
+        if args.check:
+            sweep = load_sweep(args.sweep)
+            for c in expand(sweep):
+                print(c.case_id)
+            return 0
+        if args.backend == "ray":
+            from hil_tests.sweep_run import ray_module
+
+            ray_module()
+        from dbc.bus.netns import NetnsError, namespace_argv
+
+        try:
+            namespace_argv(["true"])
+        except NetnsError as exc:
+            print(f"hil: {exc}", file=sys.stderr)
+            return 2
+        from hil_tests.sweep_run import run_sweep
+
+        code, _ = run_sweep(
+            args.sweep, args.out, workers=workers, backend=args.backend, address=args.address,
+            cpus_per_case=args.cpus_per_case, shared=args.shared,
+            rerun_errors=args.rerun_errors, fresh=args.fresh, figures=not args.no_figures,
+        )  # fmt: skip
+        return code
+    except (SweepError, ConfigError, ImportError) as exc:
+        print(f"hil: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
 
 
 if __name__ == "__main__":

@@ -34,11 +34,13 @@ from typing import Literal
 
 from dbc.bus.spec import DEFAULT_BUS_SPEC, BusSpecError, open_bus, parse_bus_spec
 from dbc.codec import CanDatabase, FrameParser
+from dbc.enums import ControllerState, TacticalState
+from ecu.calib.bundled import resource_dir
+from ecu.calib.control_config import ControlConfig
+from ecu.calib.ecu_config import EcuConfig
 from ecu.calib.loader import ConfigError
 from ecu.calib.road import load_road
 from ecu.calib.vehicle import load_vehicle
-from ecu.safety.supervision import ControllerState
-from ecu.tactical.state_machine import TacticalState
 from hil_tests.checks import (
     CheckResult,
     ChecksSection,
@@ -50,12 +52,12 @@ from hil_tests.checks import (
     parse_sections,
     windowed_kpis,
 )
+from hil_tests.faults_schema import ProcessFault, bench_faults
 from hil_tests.kpi import Geometry, bench_disturbances, compute_kpis, read_run_log
 from hil_tests.platform_monitor import STALL_FILES, read_stalls, stalls_of_run
-from plant_sim.faults import ProcessFault
 from plant_sim.scenario import Scenario, check_against_map, load_scenario
 
-SCENARIO_DIR = Path(__file__).with_name("scenarios")
+SCENARIO_DIR = resource_dir("hil_tests", "scenarios")
 BIN = Path(sys.executable).parent
 SILENCE_LIMIT_S = 60.0
 """Wall seconds without a status frame of the ECU (once the plant runs) that end a run: a
@@ -96,8 +98,20 @@ def validate_scenario(path: Path) -> Scenario:
     check_against_map(sc, road, source=path)
     load_vehicle(sc.vehicle_path)
     ecu_sec, _ = scenario_sections(path, sc)
+    bench_faults(sc.faults, path)
     if ecu_sec.config is not None:
         load_ecu_config(Path(sc.source_dir) / ecu_sec.config)
+    if ecu_sec.calibration:  # the values the ECU gets as --set, checked as it checks them
+        from ecu.calib.ecu_config import DEFAULT_ECU_CONFIG
+        from ecu.calib.overrides import check_sets
+
+        config = DEFAULT_ECU_CONFIG
+        if ecu_sec.config is not None:
+            config = Path(sc.source_dir) / ecu_sec.config
+        try:
+            check_sets(config, ecu_sec.calibration)
+        except ConfigError as exc:
+            raise ConfigError(str(exc), source=path, field_path="ecu.calibration") from None
     return sc
 
 
@@ -352,7 +366,7 @@ def run_scenario(
     check_timeout(timeout_s)
     sc = validate_scenario(path)
     ecu_sec, checks = scenario_sections(path, sc)
-    faults = sc.faults
+    faults = bench_faults(sc.faults, path)
     mode = run_mode(sc, mode, quiet=quiet)
     out_dir.mkdir(parents=True, exist_ok=True)
     log = out_dir / "candump.log"
@@ -635,15 +649,30 @@ def frame_accounting(out_dir: Path, procs: dict, proc_faults) -> dict | None:
     }
 
 
-def monitor_limits() -> MonitorLimits:
-    """The output monitor's limits from the ECU's control calibration (never duplicated)."""
-    import math
+def scenario_calibration(sc: Scenario, path: Path) -> tuple[EcuConfig, ControlConfig]:
+    """The ECU and control calibration the scenario's ECU runs with, resolved as ``ecu`` does:
+    its ``ecu.config`` file (or the shipped one) with its ``ecu.calibration`` values applied
+    (``ecu --set``). The judge reads limits and timeouts from here, never from the shipped
+    files when the scenario changed them."""
+    import tempfile
 
     from ecu.calib.control_config import load_control_config
     from ecu.calib.ecu_config import DEFAULT_ECU_CONFIG, load_ecu_config
+    from ecu.calib.overrides import materialise
 
-    cfg = load_ecu_config(DEFAULT_ECU_CONFIG)
-    ctrl = load_control_config(cfg.path(cfg.control_config))
+    ecu_sec = scenario_sections(path, sc)[0]
+    ecu_file = DEFAULT_ECU_CONFIG if ecu_sec.config is None else path.parent / ecu_sec.config
+    with tempfile.TemporaryDirectory(prefix="hil-calibration-") as folder:
+        if ecu_sec.calibration:
+            ecu_file = materialise(ecu_file, ecu_sec.calibration, Path(folder))
+        cfg = load_ecu_config(ecu_file)
+        return cfg, load_control_config(cfg.path(cfg.control_config))
+
+
+def monitor_limits(cfg: EcuConfig, ctrl: ControlConfig) -> MonitorLimits:
+    """The output monitor's limits from the ECU's calibration (never duplicated)."""
+    import math
+
     m = ctrl.monitor
     return MonitorLimits(
         steer_wheel_angle_max_rad=math.radians(m.steer_wheel_angle_max_deg),
@@ -652,15 +681,17 @@ def monitor_limits() -> MonitorLimits:
     )
 
 
-def input_timeout_min_s(sc: Scenario, path: Path) -> float:
-    """The ECU's shortest input timeout in this scenario's configuration (its supervised
-    messages' DBC cycle times and the supervision's timeout factor, as the ECU computes it)."""
+def scenario_monitor_limits(sc: Scenario, path: Path) -> MonitorLimits:
+    """The output monitor's limits of this scenario's ECU (:func:`scenario_calibration`)."""
+    return monitor_limits(*scenario_calibration(sc, path))
+
+
+def input_timeout_min_s(cfg: EcuConfig) -> float:
+    """The ECU's shortest input timeout under calibration ``cfg`` (its supervised messages'
+    DBC cycle times and the supervision's timeout factor, as the ECU computes it)."""
     from dbc.codec import CanDatabase
-    from ecu.calib.ecu_config import DEFAULT_ECU_CONFIG, load_ecu_config
     from ecu.safety.supervision import MessageMonitor
 
-    config = scenario_sections(path, sc)[0].config
-    cfg = load_ecu_config(DEFAULT_ECU_CONFIG if config is None else path.parent / config)
     db = CanDatabase()
     p = cfg.supervision
     return min(
@@ -747,7 +778,7 @@ def _judgement(
     if realtime is None:
         realtime = bool(len(run.get("ADAS_Status")) and kpis["cycle_compute_ms"]["p50"] > 0)
     results = evaluate(kpis, checks, realtime=realtime, windowed=_windowed(run, sc, checks, stalls))
-    fault_results, reactions = _fault_checks(run, checks)
+    fault_results, reactions = _fault_checks(run, checks, sc, path)
     results += fault_results
     results += process_checks
     # the plant ends a run POST_CRASH_S after the host's first collision (plant_sim/sim.py): that
@@ -777,7 +808,7 @@ def _judgement(
 def bench_fields(run, stalls, sc: Scenario, path: Path) -> dict[str, object]:
     """The report's bench verdict: ``bench_valid``, ``bench_disturbances`` (the witnessed
     stalls as long as the ECU's shortest input timeout) and that timeout."""
-    timeout_s = input_timeout_min_s(sc, path)
+    timeout_s = input_timeout_min_s(scenario_calibration(sc, path)[0])
     disturbed = bench_disturbances(run, stalls, timeout_s)
     return {
         "bench_valid": not disturbed,
@@ -796,9 +827,12 @@ def _windowed(run, sc: Scenario, checks: ChecksSection, stalls) -> dict:
     )
 
 
-def _fault_checks(run, checks: ChecksSection) -> tuple[list[CheckResult], list[dict]]:
+def _fault_checks(
+    run, checks: ChecksSection, sc: Scenario, path: Path
+) -> tuple[list[CheckResult], list[dict]]:
     needs_monitor = checks.steer_within_monitor or checks.max_status_frames_per_cycle is not None
-    return evaluate_faults(run, checks, monitor_limits() if needs_monitor else None)
+    limits = scenario_monitor_limits(sc, path) if needs_monitor else None
+    return evaluate_faults(run, checks, limits)
 
 
 def _exit_codes_ok(codes: dict[str, int | None]) -> bool:

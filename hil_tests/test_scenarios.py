@@ -12,14 +12,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dbc.log.canlog import iter_log
+from dbc.log.reader import iter_log
 from hil_tests.checks import check_margins
 from hil_tests.harness import hil_run, known_failures_only, slow_host
 from hil_tests.kpi import read_run_log
 from hil_tests.runner import (
     judge_log,
     list_scenarios,
-    monitor_limits,
+    scenario_monitor_limits,
     scenario_path,
     scenario_sections,
 )
@@ -42,7 +42,7 @@ def bound_margins(name: str, report: dict, log: Path) -> list:
     rows = check_margins(
         read_run_log(log), report["checks"], report, checks,
         realtime=report.get("mode") == "realtime",
-        monitor=monitor_limits() if needs_monitor else None,
+        monitor=scenario_monitor_limits(load_scenario(path), path) if needs_monitor else None,
     )  # fmt: skip
     print(f"\n{name}: bound margins")
     for m in rows:

@@ -48,7 +48,7 @@ from hil_tests.runner import (
     frame_accounting,
     geometry_of,
     list_scenarios,
-    monitor_limits,
+    scenario_monitor_limits,
     scenario_path,
     scenario_sections,
 )
@@ -301,7 +301,8 @@ def _reaction_run(r: ReactionCheck, delay: float | None) -> RunLog:
 
 @pytest.fixture(scope="module")
 def monitor():
-    return monitor_limits()
+    path = scenario_path("t4_overtake_straight")
+    return scenario_monitor_limits(load_scenario(path), path)
 
 
 def _fault_results(run: RunLog, checks: ChecksSection, monitor) -> dict:
