@@ -35,7 +35,7 @@ from hil_tests.sweep import (
     set_path,
 )
 from hil_tests.sweep_report import grid_markdown, grids, write_all
-from hil_tests.sweep_run import case_result, finished_result, run_local, run_sweep
+from hil_tests.sweep_run import case_result, finished_result, run_sweep
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / "hil_tests" / "scenarios"
@@ -488,46 +488,90 @@ def test_summary_grid_one_per_other_parameter_value_and_kpi_cells(tmp_path):
     assert "png0" in paths or "heat maps skipped" in paths["summary"].read_text()
 
 
+CTRL_C_DRIVER = """
+import json, subprocess, sys, time
+from pathlib import Path
+from hil_tests import sweep_run
+from hil_tests.sweep import expand, load_sweep
+
+sweep, out, pids = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3])
+running = sweep_run.Running()
+
+def runner(case, case_dir):
+    case.write(case_dir)
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"],
+                            start_new_session=True)
+    running.add(proc)
+    with pids.open("a") as f:
+        f.write(f"{proc.pid}\\n")
+    proc.wait()
+    running.discard(proc)
+    if running.stopping.is_set():
+        raise sweep_run.SweepInterrupted
+    return sweep_run.case_result(case, case_dir, 0, 1.0)
+
+def on_result(res):  # no case may finish: they are interrupted
+    print("finished", res["case_id"], flush=True)
+
+try:
+    sweep_run.run_local(expand(load_sweep(sweep), check=False), out / "cases", workers=2,
+                        on_result=on_result, runner=runner, running=running)
+except sweep_run.SweepInterrupted:
+    sys.exit(130)
+sys.exit(0)
+"""
+
+
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` exists and is not a zombie."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return False
+    return state != "Z"
+
+
 def test_ctrl_c_stops_the_running_cases_and_writes_no_result(tmp_path):
-    """A KeyboardInterrupt in the driver: every running case's process group is ended, no
-    interrupted case has a result.json (a resumed sweep runs it), the exit code is 130."""
+    """A real Ctrl-C (SIGINT) to a sweep driver with two running cases: every running case's
+    process group is ended, no interrupted case has a result.json (a resumed sweep runs it),
+    the driver exits 130. Run in a process of its own: the signal goes to its main thread as
+    a terminal's Ctrl-C does (not to a test runner's worker)."""
+    import signal
+
     path = fake_sweep(tmp_path, speeds=(10.0, 12.0))
-    out = tmp_path / "out"
-    running = sweep_run.Running()
-    procs = []
-
-    def runner(case, case_dir):
-        case.write(case_dir)
-        proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"],
-                                start_new_session=True)  # fmt: skip
-        procs.append(proc)
-        running.add(proc)
-        proc.wait()
-        running.discard(proc)
-        if running.stopping.is_set():
-            raise sweep_run.SweepInterrupted
-        return case_result(case, case_dir, 0, 1.0)
-
-    def interrupt(res):  # never called: no case finishes
-        raise AssertionError(res)
-
-    import threading
-
-    def ctrl_c():
-        while len(procs) < 2:
+    out, pids = tmp_path / "out", tmp_path / "pids"
+    script = tmp_path / "driver.py"
+    script.write_text(CTRL_C_DRIVER)
+    driver = subprocess.Popen(
+        [sys.executable, str(script), str(path), str(out), str(pids)], cwd=REPO,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if pids.exists() and len(pids.read_text().split()) == 2:
+                break
+            assert driver.poll() is None, driver.communicate()[0]
             time.sleep(0.05)
-        import _thread
-
-        _thread.interrupt_main()
-
-    threading.Thread(target=ctrl_c, daemon=True).start()
-    t0 = time.monotonic()
-    with pytest.raises(sweep_run.SweepInterrupted):
-        run_local(sweep_run_cases(path), out / "cases", workers=2, on_result=interrupt,
-                  runner=runner, running=running)  # fmt: skip
-    assert time.monotonic() - t0 < 30
-    assert all(p.poll() is not None for p in procs)
-    assert not list((out / "cases").glob("*/result.json"))
+        case_pids = [int(x) for x in pids.read_text().split()]
+        assert len(case_pids) == 2 and all(_alive(p) for p in case_pids)
+        t0 = time.monotonic()
+        driver.send_signal(signal.SIGINT)
+        output = driver.communicate(timeout=60)[0]
+        assert driver.returncode == 130, output
+        assert time.monotonic() - t0 < 30
+        assert "finished" not in output, output
+        assert not any(_alive(p) for p in case_pids)
+        assert not list((out / "cases").glob("*/result.json"))
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+            driver.wait()
+        for p in pids.read_text().split() if pids.exists() else []:
+            try:
+                os.killpg(int(p), signal.SIGKILL)
+            except ProcessLookupError:
+                pass
 
 
 def sweep_run_cases(path):
