@@ -489,8 +489,11 @@ def test_summary_grid_one_per_other_parameter_value_and_kpi_cells(tmp_path):
 
 
 CTRL_C_DRIVER = """
-import json, subprocess, sys, time
+import json, signal, subprocess, sys, time
 from pathlib import Path
+# as in a terminal's foreground job: a CI runner or a shell's background job may start us
+# with SIGINT ignored, and Python then leaves it ignored
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from hil_tests import sweep_run
 from hil_tests.sweep import expand, load_sweep
 
