@@ -778,7 +778,8 @@ def _judgement(
     if realtime is None:
         realtime = bool(len(run.get("ADAS_Status")) and kpis["cycle_compute_ms"]["p50"] > 0)
     results = evaluate(kpis, checks, realtime=realtime, windowed=_windowed(run, sc, checks, stalls))
-    fault_results, reactions = _fault_checks(run, checks, sc, path)
+    calibration = scenario_calibration(sc, path)
+    fault_results, reactions = _fault_checks(run, checks, calibration)
     results += fault_results
     results += process_checks
     # the plant ends a run POST_CRASH_S after the host's first collision (plant_sim/sim.py): that
@@ -798,17 +799,18 @@ def _judgement(
         "passed": all(r.passed for r in results),
         "unexpected_failures": unexpected,
         "known_failures_not_checked": undeclared,
-        **bench_fields(run, stalls, sc, path),
+        **bench_fields(run, stalls, calibration[0]),
         "checks": rows,
         "reactions": reactions,
         **kpis,
     }
 
 
-def bench_fields(run, stalls, sc: Scenario, path: Path) -> dict[str, object]:
+def bench_fields(run, stalls, cfg: EcuConfig) -> dict[str, object]:
     """The report's bench verdict: ``bench_valid``, ``bench_disturbances`` (the witnessed
-    stalls as long as the ECU's shortest input timeout) and that timeout."""
-    timeout_s = input_timeout_min_s(scenario_calibration(sc, path)[0])
+    stalls as long as the ECU's shortest input timeout) and that timeout, under the run's ECU
+    calibration ``cfg``."""
+    timeout_s = input_timeout_min_s(cfg)
     disturbed = bench_disturbances(run, stalls, timeout_s)
     return {
         "bench_valid": not disturbed,
@@ -828,10 +830,10 @@ def _windowed(run, sc: Scenario, checks: ChecksSection, stalls) -> dict:
 
 
 def _fault_checks(
-    run, checks: ChecksSection, sc: Scenario, path: Path
+    run, checks: ChecksSection, calibration: tuple[EcuConfig, ControlConfig]
 ) -> tuple[list[CheckResult], list[dict]]:
     needs_monitor = checks.steer_within_monitor or checks.max_status_frames_per_cycle is not None
-    limits = scenario_monitor_limits(sc, path) if needs_monitor else None
+    limits = monitor_limits(*calibration) if needs_monitor else None
     return evaluate_faults(run, checks, limits)
 
 
