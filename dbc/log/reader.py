@@ -21,11 +21,14 @@ import os
 import re
 import zlib
 from collections.abc import Callable, Iterable, Iterator
-from functools import partial
 from pathlib import Path
-from typing import BinaryIO, NamedTuple, TextIO
+from typing import TYPE_CHECKING, BinaryIO, NamedTuple, TextIO
 
 import can
+import numpy as np
+
+if TYPE_CHECKING:
+    from dbc.log.block import FrameBlock
 
 #: A longer line is malformed (a candump line of a 64-byte CAN FD frame is < 200 bytes).
 MAX_LINE_BYTES = 4096
@@ -504,10 +507,19 @@ class LogReader:
         )
 
     def __iter__(self) -> Iterator[LogFrame]:
+        for block in self.blocks():
+            yield from block.frames()
+
+    def blocks(self) -> Iterator[FrameBlock]:
+        """The frames as column blocks (:class:`dbc.log.block.FrameBlock`), one per chunk
+        read, in line order (never empty). The bad lines of a chunk are reported before its
+        block is given; iterate once, either this or the frames."""
+        from dbc.log.block import LineParser
+
         read = getattr(self._fh, "read1", self._fh.read)  # whatever is there: pipes stay live
-        parse = _parse
         limit = self.max_line_bytes
         shown = min(80, limit)  # bytes of an overlong line quoted in its error
+        parser = LineParser(_parse, limit)
         progress = self.progress
         raw = self._raw
         where = raw.tell if self.compression and _seekable(raw) else None
@@ -516,8 +528,46 @@ class LogReader:
         overlong: bytes | None = None  # start of a line longer than ``limit`` being skipped
         # require_frames: the bad lines before the first frame wait for it
         held: list[LogLineError] | None = [] if self.require_frames and not frames else None
-        report = self._bad if held is None else partial(self._hold, held)
         damage: BaseException | None = None
+
+        def take(buf: bytes) -> Iterator[FrameBlock]:
+            """Parse whole lines: the frames between bad lines, each bad line reported when
+            the frames before it have been taken (so a reader stopped at a frame reports no
+            line after it); bad lines before the first frame are held until it comes."""
+            nonlocal line_no, frames, held
+            block, errors, n = parser.parse(buf, line_no + 1)
+            line_no_end = line_no + n
+            pos = 0
+            lines = block.line_no
+            for exc in errors:
+                cut = int(np.searchsorted(lines, exc.line_no))
+                if cut > pos:
+                    yield from piece(block, pos, cut)
+                    pos = cut
+                line_no = exc.line_no
+                bad(exc)
+            if pos < len(block):
+                yield from piece(block, pos, len(block))
+            line_no = line_no_end
+
+        def piece(block: FrameBlock, lo: int, hi: int) -> Iterator[FrameBlock]:
+            nonlocal line_no, frames, held
+            part = block if lo == 0 and hi == len(block) else block.take(slice(lo, hi))
+            if held is not None:  # the first frame: this is a log
+                for e in held:
+                    self._bad(e)
+                held = None
+            frames += hi - lo
+            line_no = int(part.line_no[-1])
+            self.lines, self.frames = line_no, frames
+            yield part
+
+        def bad(exc: LogLineError) -> None:
+            if held is not None:
+                self._hold(held, exc)
+            else:
+                self._bad(exc)
+
         try:
             while True:
                 try:
@@ -530,39 +580,22 @@ class LogReader:
                 if not nbytes:
                     self._head = chunk[:16]
                 nbytes += len(chunk)
-                lines = chunk.split(b"\n")
                 if overlong is not None:
-                    if len(lines) == 1:
+                    nl = chunk.find(b"\n")
+                    if nl < 0:
                         continue  # still inside the overlong line
                     line_no += 1
-                    report(LogLineError(line_no, overlong, f"line longer than {limit} bytes"))
+                    bad(LogLineError(line_no, overlong, f"line longer than {limit} bytes"))
                     overlong = None
-                    del lines[0]
-                elif pending:
-                    lines[0] = pending + lines[0]
-                pending = lines.pop()
-                for raw_line in lines:
-                    line_no += 1
-                    if len(raw_line) > limit:
-                        report(
-                            LogLineError(
-                                line_no, raw_line[:shown], f"line longer than {limit} bytes"
-                            )
-                        )
-                        continue
-                    try:
-                        frame = parse(raw_line, line_no)
-                    except LogLineError as exc:
-                        report(exc)
-                        continue
-                    if frame is not None:
-                        if held is not None:  # the first frame: this is a log
-                            for e in held:
-                                self._bad(e)
-                            held = None
-                            report = self._bad
-                        frames += 1
-                        yield frame
+                    chunk = chunk[nl + 1 :]
+                last = chunk.rfind(b"\n")
+                if last < 0:
+                    pending += chunk
+                else:
+                    buf = pending + chunk[: last + 1] if pending else chunk[: last + 1]
+                    pending = chunk[last + 1 :]
+                    self.bytes_read = nbytes
+                    yield from take(buf)
                 if len(pending) > limit:
                     overlong, pending = pending[:shown], b""
                 self.lines, self.bytes_read, self.frames = line_no, nbytes, frames
@@ -572,7 +605,7 @@ class LogReader:
             if damage is not None:
                 line_no += 1
                 kind = f"{self.compression} data" if self.compression else "the file"
-                report(
+                bad(
                     LogLineError(
                         line_no,
                         (overlong or pending)[:shown],
@@ -581,21 +614,9 @@ class LogReader:
                 )
             elif overlong is not None:
                 line_no += 1
-                report(LogLineError(line_no, overlong, f"line longer than {limit} bytes"))
+                bad(LogLineError(line_no, overlong, f"line longer than {limit} bytes"))
             elif pending:  # a last line without a newline
-                line_no += 1
-                try:
-                    frame = parse(pending, line_no)
-                except LogLineError as exc:
-                    report(exc)
-                    frame = None
-                if frame is not None:
-                    if held is not None:
-                        for e in held:
-                            self._bad(e)
-                        held = None
-                    frames += 1
-                    yield frame
+                yield from take(pending + b"\n")
             if held is not None:
                 raise self._no_frames(held, line_no)
         finally:
