@@ -87,6 +87,18 @@ class FrameBlock:
             )  # fmt: skip
 
     @staticmethod
+    def from_frames(frames: list[LogFrame], ifaces: list[str]) -> FrameBlock:
+        """:class:`LogFrame` s as a block (their interface names added to ``ifaces``)."""
+        out = _Columns(len(frames))
+        for i, f in enumerate(frames):
+            if f.iface not in ifaces:
+                ifaces.append(f.iface)
+            out.put(i, f, ifaces.index(f.iface))
+        block = out.block(0, ifaces)
+        block.line_no = np.array([f.line_no for f in frames], dtype=np.int64)
+        return block
+
+    @staticmethod
     def empty(ifaces: list[str], width: int = 8) -> FrameBlock:
         z = np.zeros(0, dtype=np.int64)
         b = np.zeros(0, dtype=bool)

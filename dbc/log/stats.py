@@ -21,6 +21,7 @@ import numpy as np
 
 from dbc.busload import BITRATE_BPS, frame_bits_exact, frame_bits_worst_case
 from dbc.codec import CanDatabase, MessageSpec
+from dbc.log.block import FrameBlock
 from dbc.log.reader import LogFrame
 
 
@@ -169,7 +170,7 @@ class StatsReport:
 class _IdAcc:
     __slots__ = (
         "frame_id", "extended", "spec", "index", "count", "first", "last", "hist", "mux_of",
-        "slots", "remote", "fd", "bits_worst", "bits_exact",
+        "slots", "remote", "fd", "bits_worst", "bits_exact", "mux_cols",
     )  # fmt: skip
 
     def __init__(self, frame_id: int, extended: bool, spec: MessageSpec | None, index: int):
@@ -180,8 +181,9 @@ class _IdAcc:
         self.count = 0
         self.first = 0
         self.last = 0
-        self.hist: dict[int, int] = {}
+        self.hist = _Hist()
         self.mux_of: Callable[[bytes], int | None] | None = None
+        self.mux_cols: tuple[int, int] | None = None  # (start bit, mask) of a simple mux
         self.slots: dict[int, list] = {}  # mux -> [count, first, last, hist]
         self.remote = 0
         self.fd = 0
@@ -213,6 +215,62 @@ def _mux_reader(database: CanDatabase, spec: MessageSpec) -> Callable[[bytes], i
     return read_slow
 
 
+def _mux_columns(database: CanDatabase, spec: MessageSpec) -> tuple[int, int] | None:
+    """(start bit, mask) of a little-endian unsigned multiplexer (read column-wise), else
+    ``None`` (read frame by frame by :func:`_mux_reader`)."""
+    msg = database.db.get_message_by_frame_id(spec.frame_id)
+    sig = next(s for s in msg.signals if s.is_multiplexer)
+    if sig.byte_order == "little_endian" and not sig.is_signed and spec.length == 8:
+        return sig.start, (1 << sig.length) - 1
+    return None
+
+
+def _payload_u64_le(data: np.ndarray) -> np.ndarray:
+    """8-byte payloads (rows of ``data``) as little-endian unsigned 64-bit integers."""
+    return np.ascontiguousarray(data[:, :8]).view("<u8").ravel()
+
+
+class _Hist:
+    """Histogram of integer values (value -> count), fed with arrays: the arrays wait and are
+    merged (``np.unique``) once they hold :data:`MERGE_AT` values, so its size stays bounded
+    by the number of distinct values, whatever the log's length."""
+
+    MERGE_AT = 1 << 16
+    __slots__ = ("vals", "counts", "parts", "waiting")
+
+    def __init__(self) -> None:
+        self.vals = np.zeros(0, dtype=np.int64)
+        self.counts = np.zeros(0, dtype=np.int64)
+        self.parts: list[np.ndarray] = []
+        self.waiting = 0
+
+    def add(self, d: np.ndarray) -> None:
+        if d.shape[0] == 0:
+            return
+        self.parts.append(d)
+        self.waiting += int(d.shape[0])
+        if self.waiting >= self.MERGE_AT:
+            self._merge()
+
+    def _merge(self) -> None:
+        if not self.parts:
+            return
+        new = np.concatenate(self.parts)
+        vals = np.concatenate([self.vals, new])
+        weights = np.concatenate([self.counts, np.ones(new.shape[0], dtype=np.int64)])
+        self.vals, inv = np.unique(vals, return_inverse=True)
+        self.counts = np.bincount(inv.ravel(), weights=weights).astype(np.int64)
+        self.parts, self.waiting = [], 0
+
+    def as_dict(self) -> dict[int, int]:
+        self._merge()
+        return dict(zip(self.vals.tolist(), self.counts.tolist(), strict=True))
+
+
+def _add_hist(hist: _Hist, d: np.ndarray) -> None:
+    hist.add(d)
+
+
 class _IfaceAcc:
     def __init__(self, name: str) -> None:
         self.name = name
@@ -226,9 +284,9 @@ class _IfaceAcc:
         self.error_last = -(1 << 62)
         self.bits_worst = 0
         self.bits_exact = 0
-        # frames waiting for the vectorised load computation
-        self.buf: list[LogFrame] = []
-        self.buf_idx: list[int] = []
+        # frames waiting for the vectorised load computation (columns, in order)
+        self.buf: list[tuple[np.ndarray, ...]] = []
+        self.buf_n = 0
         # sliding-window carry: frames that may still start or belong to an open window
         self.c_t = np.zeros(0, dtype=np.int64)
         self.c_worst = np.zeros(0, dtype=np.int64)
@@ -266,13 +324,29 @@ class LogStats:
         self._ifaces: dict[str, _IfaceAcc] = {}
 
     def add_all(self, frames: Iterable[LogFrame]) -> LogStats:
-        add = self.add
+        """Add :class:`LogFrame` s (in blocks of ``batch_frames``)."""
+        batch: list[LogFrame] = []
+        ifaces: list[str] = []
         for f in frames:
-            add(f)
+            batch.append(f)
+            if len(batch) >= self._batch:
+                self.add_block(FrameBlock.from_frames(batch, ifaces))
+                batch = []
+        if batch:
+            self.add_block(FrameBlock.from_frames(batch, ifaces))
         return self
 
-    def _new_id(self, bus: _IfaceAcc, f: LogFrame) -> _IdAcc:
-        spec = None if f.is_extended else self.database.by_id.get(f.frame_id)
+    def add_blocks(self, blocks: Iterable[FrameBlock]) -> LogStats:
+        for b in blocks:
+            self.add_block(b)
+        return self
+
+    def add(self, f: LogFrame) -> None:
+        """Add one frame (slow: prefer :meth:`add_block`)."""
+        self.add_block(FrameBlock.from_frames([f], [f.iface]))
+
+    def _new_id(self, bus: _IfaceAcc, frame_id: int, extended: bool) -> _IdAcc:
+        spec = None if extended else self.database.by_id.get(frame_id)
         if spec is None:
             if bus.unknown >= self.max_unknown_ids:
                 if bus.untracked is None:
@@ -280,74 +354,143 @@ class LogStats:
                     bus.order.append(bus.untracked)
                 return bus.untracked
             bus.unknown += 1
-        acc = _IdAcc(f.frame_id, f.is_extended, spec, len(bus.order))
+        acc = _IdAcc(frame_id, extended, spec, len(bus.order))
         if spec is not None and spec.multiplexer and spec.frames_per_cycle > 1:
             acc.mux_of = _mux_reader(self.database, spec)
-        (bus.ids_ext if f.is_extended else bus.ids)[f.frame_id] = acc
+            acc.mux_cols = _mux_columns(self.database, spec)
+        (bus.ids_ext if extended else bus.ids)[frame_id] = acc
         bus.order.append(acc)
         return acc
 
-    def add(self, f: LogFrame) -> None:
-        bus = self._ifaces.get(f.iface)
-        if bus is None:
-            bus = self._ifaces[f.iface] = _IfaceAcc(f.iface)
-        t = f.time_us
-        if f.is_error:
-            bus.error_frames += 1
-            bus.error_first = min(bus.error_first, t)
-            bus.error_last = max(bus.error_last, t)
+    def add_block(self, block: FrameBlock) -> None:
+        """Add the frames of a block (in its order)."""
+        if not len(block):
             return
-        acc = (bus.ids_ext if f.is_extended else bus.ids).get(f.frame_id)
-        if acc is None:
-            acc = self._new_id(bus, f)
-        if acc.count:
-            d = t - acc.last
-            h = acc.hist
-            h[d] = h.get(d, 0) + 1
+        codes, first = np.unique(block.iface, return_index=True)
+        for code in codes[np.argsort(first)].tolist():
+            name = block.ifaces[code]
+            bus = self._ifaces.get(name)
+            if bus is None:
+                bus = self._ifaces[name] = _IfaceAcc(name)
+            sub = block if codes.shape[0] == 1 else block.take(block.iface == code)
+            self._add_iface(bus, sub)
+
+    def _add_iface(self, bus: _IfaceAcc, b: FrameBlock) -> None:
+        t = b.time_us
+        err = b.error
+        if err.any():
+            te = t[err]
+            bus.error_frames += int(te.shape[0])
+            bus.error_first = min(bus.error_first, int(te.min()))
+            bus.error_last = max(bus.error_last, int(te.max()))
+            b = b.take(~err)
+            t = b.time_us
+            if not len(b):
+                return
+        # the accumulator of each frame, new IDs in order of first appearance
+        key = (b.frame_id << 1) | b.extended
+        uniq, first, inv = np.unique(key, return_index=True, return_inverse=True)
+        inv = inv.ravel()
+        accs: list[_IdAcc] = [None] * uniq.shape[0]  # type: ignore[list-item]
+        for j in np.argsort(first).tolist():
+            k = int(uniq[j])
+            fid, ext = k >> 1, bool(k & 1)
+            acc = (bus.ids_ext if ext else bus.ids).get(fid)
+            if acc is None:
+                acc = self._new_id(bus, fid, ext)
+            accs[j] = acc
+        index = np.array([a.index for a in accs], dtype=np.int64)[inv]
+        # frames per accumulator (several IDs may share the untracked one), in order
+        order = np.argsort(index, kind="stable")
+        idx_sorted = index[order]
+        bounds = np.flatnonzero(np.diff(idx_sorted)) + 1
+        groups = np.split(order, bounds)
+        fd = b.fd
+        remote = b.remote
+        by_index = {a.index: a for a in accs}
+        for g in groups:
+            acc = by_index[int(index[g[0]])]
+            tg = t[g]
+            if acc.count:
+                d = np.diff(tg, prepend=acc.last)
+            else:
+                acc.first = int(tg[0])
+                d = np.diff(tg)
+            _add_hist(acc.hist, d)
+            acc.last = int(tg[-1])
+            acc.count += int(g.shape[0])
+            fdg = fd[g]
+            acc.fd += int(fdg.sum())
+            acc.remote += int((remote[g] & ~fdg).sum())
+            if acc.mux_of is not None:
+                self._add_slots(acc, b, g[~fdg & ~remote[g]])
+        classic = ~fd
+        if not classic.all():
+            b = b.take(classic)
+            index = index[classic]
+        if len(b):
+            bus.buf.append(
+                (b.frame_id, b.extended, b.dlc, b.remote, b.nbytes, b.data[:, :8], b.time_us, index)
+            )
+            bus.buf_n += len(b)
+            while bus.buf_n >= self._batch:
+                self._flush(bus, final=False)
+
+    def _add_slots(self, acc: _IdAcc, b: FrameBlock, g: np.ndarray) -> None:
+        """Per multiplexer slot: count, first, last and the inter-arrival histogram."""
+        if g.shape[0] == 0:
+            return
+        spec = acc.spec
+        assert spec is not None
+        if acc.mux_cols is not None:
+            start, mask = acc.mux_cols
+            good = b.nbytes[g] == spec.length
+            g = g[good]
+            u = _payload_u64_le(b.data[g])
+            mux = ((u >> np.uint64(start)) & np.uint64(mask)).astype(np.int64)
         else:
-            acc.first = t
-        acc.last = t
-        acc.count += 1
-        if f.is_fd:  # not classic CAN: counted, not in the load figures
-            acc.fd += 1
+            assert acc.mux_of is not None
+            vals = [acc.mux_of(bytes(b.data[i, : b.nbytes[i]])) for i in g.tolist()]
+            good = np.array([v is not None for v in vals], dtype=bool)
+            g = g[good]
+            mux = np.array([v for v in vals if v is not None], dtype=np.int64)
+        if g.shape[0] == 0:
             return
-        if f.is_remote:
-            acc.remote += 1
-        elif acc.mux_of is not None:
-            mux = acc.mux_of(f.data)
-            if mux is not None:
-                slot = acc.slots.get(mux)
-                if slot is None:
-                    acc.slots[mux] = [1, t, t, {}]
-                else:
-                    d = t - slot[2]
-                    h = slot[3]
-                    h[d] = h.get(d, 0) + 1
-                    slot[0] += 1
-                    slot[2] = t
-        buf = bus.buf
-        buf.append(f)
-        bus.buf_idx.append(acc.index)
-        if len(buf) >= self._batch:
-            self._flush(bus, final=False)
+        t = b.time_us[g]
+        order = np.argsort(mux, kind="stable")
+        ms, ts = mux[order], t[order]
+        bounds = np.flatnonzero(np.diff(ms)) + 1
+        for lo, hi in zip([0, *bounds.tolist()], [*bounds.tolist(), ms.shape[0]], strict=True):
+            m = int(ms[lo])
+            tt = ts[lo:hi]
+            slot = acc.slots.get(m)
+            if slot is None:
+                slot = acc.slots[m] = [1, int(tt[0]), int(tt[0]), _Hist()]
+                tt_rest = tt[1:]
+                d = np.diff(tt)
+            else:
+                tt_rest = tt
+                d = np.diff(tt, prepend=slot[2])
+            _add_hist(slot[3], d)
+            slot[0] += int(tt_rest.shape[0])
+            slot[2] = int(tt[-1])
+
+    def _take_buffer(self, bus: _IfaceAcc, n: int) -> tuple[np.ndarray, ...]:
+        """The first ``n`` buffered frames' columns (removed from the buffer)."""
+        cols = [np.concatenate(c) for c in zip(*bus.buf, strict=True)]
+        head = tuple(c[:n] for c in cols)
+        rest = tuple(c[n:] for c in cols)
+        bus.buf = [rest] if rest[0].shape[0] else []
+        bus.buf_n -= head[0].shape[0]
+        return head
 
     def _flush(self, bus: _IfaceAcc, final: bool) -> None:
-        n = len(bus.buf)
+        n = min(bus.buf_n, self._batch) if not final else bus.buf_n
         if n:
-            buf = bus.buf
-            fid = np.fromiter([f.frame_id for f in buf], dtype=np.uint64, count=n)
-            ext = np.fromiter([f.is_extended for f in buf], dtype=bool, count=n)
-            data = [f.data for f in buf]
-            dlc = np.fromiter([f.dlc for f in buf], dtype=np.int64, count=n)
-            rtr = np.fromiter([f.is_remote for f in buf], dtype=bool, count=n)
-            t = np.fromiter([f.time_us for f in buf], dtype=np.int64, count=n)
-            idx = np.array(bus.buf_idx, dtype=np.int64)
-            nbytes = np.fromiter(map(len, data), dtype=np.int64, count=n)
-            pay = np.frombuffer(b"".join(d.ljust(8, b"\0") for d in data), dtype=np.uint8)
-            bus.buf.clear()
-            bus.buf_idx.clear()
+            fid, ext, dlc, rtr, nbytes, pay, t, idx = self._take_buffer(bus, n)
+            fid = fid.astype(np.uint64)
             worst = frame_bits_worst_case(ext, np.where(rtr, 0, nbytes))
-            exact = frame_bits_exact(fid, ext, rtr, dlc, pay.reshape(n, 8), nbytes)
+            exact = frame_bits_exact(fid, ext, rtr, dlc, np.ascontiguousarray(pay), nbytes)
             per_w = np.bincount(idx, weights=worst, minlength=len(bus.order))
             per_e = np.bincount(idx, weights=exact, minlength=len(bus.order))
             for acc in bus.order:
@@ -408,7 +551,10 @@ class LogStats:
                 c, s_first, s_last, hist = acc.slots[mux]
                 s_span = s_last - s_first
                 rate = (c - 1) * 1e6 / s_span if c > 1 and s_span > 0 else None
-                slots.append(SlotStats(mux, c, rate, PeriodStats.from_histogram(hist, cycle_us)))
+                slots.append(
+                    SlotStats(mux, c, rate, PeriodStats.from_histogram(hist.as_dict(), cycle_us))
+                )
+            hist = acc.hist.as_dict()
             a_span = acc.last - acc.first
             rate = (acc.count - 1) * 1e6 / a_span if acc.count > 1 and a_span > 0 else None
             if per_slot and slots and all(s.rate_hz is not None for s in slots):
@@ -428,7 +574,7 @@ class LogStats:
                     rate_hz=rate,
                     cycle_s=spec.cycle_time_s if spec is not None and cycle_us else None,
                     expected_rate_hz=expected,
-                    period=None if per_slot else PeriodStats.from_histogram(acc.hist, cycle_us),
+                    period=None if per_slot else PeriodStats.from_histogram(hist, cycle_us),
                     multiplexer=spec.multiplexer if per_slot and spec is not None else None,
                     slots=tuple(slots),
                     load_worst_case=acc.bits_worst * 1e6 / (span * self.bitrate_bps) if span else 0,
