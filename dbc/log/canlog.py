@@ -44,9 +44,18 @@ from dbc.bus.logger import record_main
 from dbc.busload import BITRATE_BPS
 from dbc.cli_util import parse_cli
 from dbc.codec import CanDatabase
+from dbc.log.block import FrameBlock
 from dbc.log.decode import FrameDecoder, format_row, format_value, select_signals
 from dbc.log.e2e import E2EReport, E2EScanner
-from dbc.log.reader import LogFormatError, LogFrame, LogLineError, LogReader, time_window
+from dbc.log.e2e_fast import BlockE2EScanner
+from dbc.log.reader import (
+    LogFormatError,
+    LogFrame,
+    LogLineError,
+    LogReader,
+    time_window,
+    time_window_blocks,
+)
 from dbc.log.series import SeriesCollector, parse_signal_ref
 from dbc.log.stats import LogStats, PeriodStats, StatsReport
 
@@ -187,6 +196,8 @@ class _Run:
         self.first: LogFrame | None = None
         """The log's first frame (read by :meth:`open`)."""
         self._stream: Iterator[LogFrame] = iter(())
+        self._block_stream: Iterator[FrameBlock] = iter(())
+        self.first_block: FrameBlock | None = None
 
     def open(self) -> bool:
         """Open the log and read up to its first frame; False (the error printed) if the input
@@ -214,6 +225,36 @@ class _Run:
             if self.first_us is None:
                 self.first_us = f.time_us
             yield f
+
+    def open_blocks(self) -> bool:
+        """:meth:`open` for :meth:`blocks`: read up to the first block of frames."""
+        t_from, t_to = getattr(self.ns, "t_from", None), getattr(self.ns, "t_to", None)
+        if t_from is not None and t_to is not None and t_to < t_from:
+            print(f"{self.prog}: --to {t_to} is before --from {t_from}", file=sys.stderr)
+            return False
+        reader = _open_reader(self.prog, self.ns.log, self.errors, self.progress)
+        if reader is None:
+            return False
+        self._block_stream = reader.blocks()
+        try:
+            self.first_block = next(self._block_stream)
+        except LogFormatError as exc:
+            self.progress.done()
+            reader.close()
+            print(f"{self.prog}: {self.ns.log}: {exc}", file=sys.stderr)
+            return False
+        self.reader = reader
+        return True
+
+    def blocks(self) -> Iterator[FrameBlock]:
+        """The frames in the window, as blocks (after :meth:`open_blocks`)."""
+        assert self.reader is not None
+        ns = self.ns
+        assert self.first_block is not None
+        stream = itertools.chain((self.first_block,), self._block_stream)
+        if getattr(ns, "t_from", None) is None and getattr(ns, "t_to", None) is None:
+            return stream
+        return time_window_blocks(stream, ns.t_from, ns.t_to, ns.absolute)
 
     def frames(self, note_first: bool = False) -> Iterator[LogFrame]:
         """The frames in the window; ``note_first`` records the log's first time stamp."""
@@ -444,9 +485,9 @@ def stats_main(args: list[str]) -> int:
     except ValueError as exc:
         p.error(str(exc))
     run = _Run(p.prog, ns)
-    if not run.open():
+    if not run.open_blocks():
         return 2
-    stats.add_all(run.frames())
+    stats.add_blocks(run.blocks())
     status = run.close()
     assert run.reader is not None
     report = stats.report(run.reader.lines, run.reader.bad_lines, run.line_errors)
@@ -520,11 +561,17 @@ def e2e_main(args: list[str]) -> int:
     db = _load_db(p.prog, ns.dbc)
     if db is None:
         return 2
-    scanner = E2EScanner(db)
+    fast = BlockE2EScanner.of(db)
+    scanner: E2EScanner | BlockE2EScanner = E2EScanner(db) if fast is None else fast
     run = _Run(p.prog, ns)
-    if not run.open():
-        return 2
-    scanner.add_all(run.frames())
+    if isinstance(scanner, BlockE2EScanner):
+        if not run.open_blocks():
+            return 2
+        scanner.add_blocks(run.blocks())
+    else:
+        if not run.open():
+            return 2
+        scanner.add_all(run.frames())
     run.close()
     assert run.reader is not None
     report = scanner.report(run.reader.lines, run.reader.bad_lines, run.line_errors)

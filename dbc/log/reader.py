@@ -653,3 +653,40 @@ def time_window(
         if hi is not None and t > hi:
             return
         yield f
+
+
+def time_window_blocks(
+    blocks: Iterable[FrameBlock],
+    start_s: float | None = None,
+    end_s: float | None = None,
+    absolute: bool = False,
+) -> Iterator[FrameBlock]:
+    """:func:`time_window` of blocks: the frames of each with ``start_s <= t <= end_s``
+    (empty blocks dropped); reading stops at the first frame after ``end_s``."""
+    if start_s is None and end_s is None:
+        yield from blocks
+        return
+    lo = None if start_s is None else round(start_s * 1e6)
+    hi = None if end_s is None else round(end_s * 1e6)
+    t0: int | None = 0 if absolute else None
+    for b in blocks:
+        if not len(b):
+            continue
+        if t0 is None:
+            t0 = int(b.time_us[0])
+        t = b.time_us - t0
+        if hi is not None:
+            after = np.flatnonzero(t > hi)
+            if after.shape[0]:
+                cut = int(after[0])
+                keep = np.arange(cut)
+                if lo is not None:
+                    keep = keep[t[:cut] >= lo]
+                if keep.shape[0]:
+                    yield b.take(keep)
+                return
+        if lo is not None and not (t >= lo).all():
+            b = b.take(t >= lo)
+            if not len(b):
+                continue
+        yield b
