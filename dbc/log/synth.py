@@ -63,3 +63,73 @@ def synthetic_log(
     ):
         us = base_us + t
         yield f"({us // 1_000_000:010d}.{us % 1_000_000:06d}) {pools[w][i % 16]}"
+
+
+def damaged_log(
+    database: CanDatabase, duration_s: float, *, seed: int = 0, rate: float = 0.05
+) -> Iterator[str]:
+    """:func:`synthetic_log` with about ``rate`` of its lines damaged as a hostile bus or a
+    careless user would: bad lines (garbage, truncated, bad hex, non-ASCII), CAN FD, remote
+    and error frames, unknown standard and extended IDs, bad CRCs, repeated and dropped
+    frames (counter errors), random payloads with a valid CRC (range and multiplexer
+    errors), wrong lengths, ``_D`` DLCs, ``.``-separated data, direction flags, a second
+    interface and a time stamp of another width. For tests and benchmarks of the log tools."""
+    from dbc.codec import e2e_crc
+
+    rng = np.random.default_rng(seed)
+    ids = sorted(database.by_id)
+    for line in synthetic_log(database, duration_s, jitter_s=0.001, seed=seed):
+        if rng.random() >= rate:
+            yield line
+            continue
+        ts, iface, frame = line.split(" ")
+        ident, _, body = frame.partition("#")
+        kind = int(rng.integers(0, 20))
+        payload = bytearray(bytes.fromhex(body))
+        if kind == 0:
+            yield ts + " " + iface + " garbage#" + body
+        elif kind == 1:
+            yield line[: int(rng.integers(1, len(line)))]
+        elif kind == 2:
+            yield ts + " " + iface + " " + ident + "##" + str(int(rng.integers(0, 4)))
+            yield from ()
+        elif kind == 3:
+            yield f"{ts} {iface} {ident}#R"
+        elif kind == 4:
+            yield f"{ts} {iface} 20000004#0000000000000000"
+        elif kind == 5:
+            unknown = int(rng.integers(0, 0x800))
+            if unknown not in database.by_id:
+                yield f"{ts} {iface} {unknown:03X}#{body}"
+        elif kind == 6:
+            yield f"{ts} {iface} {int(rng.integers(0, 1 << 29)):08X}#{body}"
+        elif kind == 7:
+            payload[0] ^= 1 << int(rng.integers(0, 8))
+            yield f"{ts} {iface} {ident}#{payload.hex().upper()}"
+        elif kind == 8:
+            yield line
+            yield line  # the same counter twice
+        elif kind == 9:
+            continue  # a dropped frame: the next one skips a counter value
+        elif kind in (10, 11):
+            fid = int(ident, 16)
+            spec = database.by_id.get(fid) or database.by_id[ids[0]]
+            payload = bytearray(rng.integers(0, 256, size=8, dtype=np.uint8).tobytes())
+            payload[0] = e2e_crc(payload, spec.data_id)
+            yield f"{ts} {iface} {spec.frame_id:03X}#{payload.hex().upper()}"
+        elif kind == 12:
+            yield f"{ts} {iface} {ident}#{body[: 2 * int(rng.integers(0, 8))]}"
+        elif kind == 13:
+            yield f"{ts} {iface} {ident}#{body}_{int(rng.integers(9, 16)):X}"
+        elif kind == 14:
+            yield f"{ts} {iface} {ident}#" + ".".join(body[i : i + 2] for i in range(0, 16, 2))
+        elif kind == 15:
+            yield f"{line} {'RT'[int(rng.integers(0, 2))]}"
+        elif kind == 16:
+            yield f"{ts} vcan1 {frame}"
+        elif kind == 17:
+            yield f"({ts[1:-1].lstrip('0') or '0'}) {iface} {frame}"  # fewer digits
+        elif kind == 18:
+            yield f"{ts} {iface} {ident}##1{body}{'00' * 4}"
+        else:
+            yield line.replace("#", "#\xe9", 1) if rng.random() < 0.5 else ""
