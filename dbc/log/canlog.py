@@ -26,7 +26,6 @@ terminal) reports progress on stderr.
 from __future__ import annotations
 
 import argparse
-import csv
 import itertools
 import json
 import math
@@ -45,7 +44,8 @@ from dbc.busload import BITRATE_BPS
 from dbc.cli_util import parse_cli
 from dbc.codec import CanDatabase
 from dbc.log.block import FrameBlock
-from dbc.log.decode import FrameDecoder, format_row, format_value, select_signals
+from dbc.log.decode import select_signals
+from dbc.log.decode_fast import BlockDecoder
 from dbc.log.e2e import E2EReport, E2EScanner
 from dbc.log.e2e_fast import BlockE2EScanner
 from dbc.log.reader import (
@@ -339,34 +339,20 @@ def decode_main(args: list[str]) -> int:
         selection = select_signals(db, names) if names else None
     except ValueError as exc:
         p.error(str(exc))
-    decoder = FrameDecoder(db, selection)
-    run = _Run(p.prog, ns)
-    if not run.open():
-        return 2
     out = sys.stdout
-    writer = csv.writer(out, lineterminator="\n") if ns.csv else None
-    if writer:
-        writer.writerow(["time_s", "message", "signal", "value", "unit", "note"])
-    for f in run.frames():
-        if wanted is not None and f.frame_id not in wanted:
-            continue
-        if selection is not None and not decoder.wants(f):
-            continue
-        name, values, note = decoder.decode(f)
-        if selection is not None and not values and not note:
-            continue  # a multiplexer page without any chosen signal
-        if writer is None:
-            out.write(format_row(f, name, values, note) + "\n")
-            continue
-        ts = f"{f.timestamp:.6f}"
-        if not values:
-            writer.writerow([ts, name, "", "", "", note])
-            continue
-        spec = db.specs[name]
-        for k, v in values.items():
-            s = spec.signals[k]
-            unit = "" if s.is_enum else s.si_unit
-            writer.writerow([ts, name, k, format_value(v), unit, note])
+    out.flush()
+    sink = out.buffer if hasattr(out, "buffer") else None
+    enc = getattr(out, "encoding", None) or "utf-8"
+    decoder = BlockDecoder(db, selection, wanted, csv_rows=ns.csv, encoding=enc)
+    run = _Run(p.prog, ns)
+    if not run.open_blocks():
+        return 2
+    write = sink.write if sink is not None else (lambda b: out.write(b.decode(enc)))
+    write(decoder.header())
+    for block in run.blocks():
+        write(decoder.write_block(block))
+    if sink is not None:
+        sink.flush()
     return run.close()
 
 
