@@ -27,7 +27,9 @@ CACHE_VALUES = 1 << 16
 #: Time stamps below this [us] print from their integer digits: ``f"{t / 1e6:.6f}"`` gives
 #: the same digits while a double's spacing at ``t`` is below 1 us (up to 2**32 s).
 _EXACT_TIME_US = (1 << 32) * 1_000_000
-_DIGITS = np.frombuffer(b"0123456789", dtype=np.uint8)
+_DIGITS3 = np.frombuffer(b"".join(b"%03d" % i for i in range(1000)), dtype=np.uint8).reshape(
+    1000, 3
+)
 
 
 def _csv_cell(text: str) -> str:
@@ -51,28 +53,18 @@ def _const(text: bytes, m: int) -> np.ndarray:
 
 
 def time_text(time_us: np.ndarray) -> np.ndarray:
-    """``f"{t / 1e6:.6f}"`` of each time stamp [us], as an (N, width) zero-padded matrix."""
+    """``f"{t / 1e6:.6f}"`` of each time stamp [us], as an (N, width) zero-padded matrix: the
+    whole seconds formatted once per distinct value, the microseconds from a digit table."""
     n = time_us.shape[0]
     if n == 0:
         return np.zeros((0, 0), dtype=np.uint8)
     if time_us.min() < 0 or time_us.max() >= _EXACT_TIME_US:
         return _fixed([f"{t / 1e6:.6f}".encode() for t in time_us.tolist()])
-    sec = time_us // 1_000_000
-    us = time_us % 1_000_000
-    out = np.zeros((n, 17), dtype=np.uint8)
-    p10 = 10 ** np.arange(9, -1, -1, dtype=np.int64)
-    sd = (sec[:, None] // p10) % 10
-    lead = (sec[:, None] < p10) & (np.arange(10) < 9)  # leading zeros, not the last digit
-    out[:, :10] = np.where(lead, 0, _DIGITS[sd])
-    out[:, 10] = ord(".")
-    out[:, 11:] = _DIGITS[(us[:, None] // 10 ** np.arange(5, -1, -1, dtype=np.int64)) % 10]
-    return out
-
-
-def _squeeze(mat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(the bytes of each row without its padding, concatenated; each row's length)."""
-    nz = mat != 0
-    return mat[nz], nz.sum(axis=1)
+    sec, us = np.divmod(time_us, 1_000_000)
+    uniq, inv = np.unique(sec, return_inverse=True)
+    head = _fixed([f"{s}.".encode() for s in uniq.tolist()])[inv.ravel()]
+    hi, lo = np.divmod(us, 1000)
+    return np.hstack([head, _DIGITS3[hi], _DIGITS3[lo]])
 
 
 class _Message:
@@ -279,29 +271,9 @@ def _interleave(n: int, rows_of: list[np.ndarray], mats: list[np.ndarray]) -> by
     text in row order, each row without its zero padding."""
     if not mats:
         return b""
-    if len(mats) == 1:
-        body, lens = _squeeze(mats[0])
-        order = np.argsort(rows_of[0], kind="stable")
-        if (order == np.arange(order.shape[0])).all():
-            return body.tobytes()
-    src_bytes, src_start, row_len, rows = [], [], [], []
-    offset = 0
-    for r, m in zip(rows_of, mats, strict=True):
-        body, lens = _squeeze(m)
-        starts = np.zeros(lens.shape[0], dtype=np.int64)
-        np.cumsum(lens[:-1], out=starts[1:])
-        src_bytes.append(body)
-        src_start.append(starts + offset)
-        row_len.append(lens)
-        rows.append(r)
-        offset += body.shape[0]
-    allbytes = np.concatenate(src_bytes)
-    start = np.concatenate(src_start)
-    length = np.concatenate(row_len)
-    order = np.argsort(np.concatenate(rows), kind="stable")
-    start, length = start[order], length[order]
-    total = int(length.sum())
-    out_start = np.zeros(length.shape[0], dtype=np.int64)
-    np.cumsum(length[:-1], out=out_start[1:])
-    idx = np.repeat(start - out_start, length) + np.arange(total)
-    return allbytes[idx].tobytes()
+    width = max(m.shape[1] for m in mats)
+    out = np.zeros((n, width), dtype=np.uint8)
+    for rows, m in zip(rows_of, mats, strict=True):
+        out[rows, : m.shape[1]] = m
+    flat = out.ravel()
+    return flat[flat != 0].tobytes()
