@@ -147,18 +147,18 @@ def _replay_frames(args: argparse.Namespace):
     ``ValueError`` with one line when the log cannot be replayed (empty, damaged, bad lines,
     no vehicle frame): a replay of part of a log would pass for a replay of all of it."""
     from dbc.codec import CanDatabase
-    from ecu.runtime.replay import read_frames
+    from ecu.runtime.replay import scan_log, stream_frames
 
-    frames, errors = read_frames(args.replay)
-    if errors:
-        more = f" (and {len(errors) - 1} more bad line(s))" if len(errors) > 1 else ""
-        raise ValueError(f"{args.replay}: {errors[0]}{more}: not replayed")
-    if not frames:
-        raise ValueError(f"{args.replay}: no frames: nothing to replay")
     own = {s.frame_id for s in CanDatabase().messages_sent_by("ADAS_ECU")}
-    if not any(f.frame_id not in own for f in frames):
+    scan = scan_log(args.replay, own)  # a first pass of counts: the log stays in its file
+    if scan.errors:
+        more = f" (and {scan.bad_lines - 1} more bad line(s))" if scan.bad_lines > 1 else ""
+        raise ValueError(f"{args.replay}: {scan.errors[0]}{more}: not replayed")
+    if not scan.frames:
+        raise ValueError(f"{args.replay}: no frames: nothing to replay")
+    if not scan.other_frames:
         raise ValueError(f"{args.replay}: no vehicle frames (only the ECU's): nothing to replay")
-    return frames, own
+    return stream_frames(args.replay), own
 
 
 def _calibration(args: argparse.Namespace) -> tuple[EcuConfig, TemporaryDirectory[str] | None]:
@@ -188,7 +188,7 @@ def _open(args: argparse.Namespace) -> tuple[can.BusABC, TextIO | None]:
 
     frames, own = _replay_frames(args)
     out_file = args.out.open("w") if args.out is not None else None
-    return ReplayBus(frames, own, out=out_file), out_file
+    return ReplayBus(frames, own, out=out_file, keep_sent=False), out_file
 
 
 def main(argv: list[str] | None = None) -> int:
