@@ -536,6 +536,8 @@ def bench_canlog(b: Budget) -> dict[str, Any]:
             str(b.canlog_lines),
             "--runs",
             str(b.canlog_runs),
+            "--compressed-bytes",
+            "0",
         ],
         1800,
     )
@@ -925,15 +927,18 @@ def _md_plant(r: dict[str, Any], add: Callable[[str], None]) -> None:
 
 
 def _md_canlog(r: dict[str, Any], add: Callable[[str], None]) -> None:
-    runs = next(iter(r["cases"].values()))["runs"]
-    add(f"`canlog` on a synthetic log of {r['lines']} lines, each case run {runs} times.")
+    add(
+        f"`canlog` on {r['log_note']} ({r['log_mb']:.1f} MB), each case its own process, "
+        f"{r['runs']} runs (medians); `benchmarks/bench_canlog.py` compares with a baseline."
+    )
     add("")
-    add("| case | p50 s | p99 s | max s | lines/s at p50 |")
+    add("| case | wall s | MB/s (wall) | MB per CPU s | max RSS MB |")
     add("|---|---|---|---|---|")
-    for k, v in r["cases"].items():
+    for row in r["cases"]:
+        v = row["result"]
         add(
-            f"| {k} | {v['median_s']:.3f} | {v['p99_s']:.3f} | {v['max_s']:.3f} | "
-            f"{v['lines_per_s_at_median']:.0f} |"
+            f"| {row['case']} | {v['median_wall_s']:.2f} | {v['mb_per_s_wall']:.1f} | "
+            f"{v['mb_per_cpu_s']:.1f} | {v['max_rss_mb']:.0f} |"
         )
 
 
