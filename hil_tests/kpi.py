@@ -17,6 +17,7 @@ serve the figures; :func:`compute_kpis` restricts them to a window.
 from __future__ import annotations
 
 import math
+from array import array
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -88,7 +89,9 @@ def read_run_log(path: str | Path, database: CanDatabase | None = None) -> RunLo
     """Decode the messages the KPIs use; scan every frame for E2E errors."""
     db = database or CanDatabase()
     checker = FrameParser(db)
-    rows: dict[str, list[tuple[float, tuple[float, ...]]]] = {k: [] for k in _SERIES}
+    # per message: time and values, flat (8 bytes a number: the series a log of any length
+    # leaves in memory, which the KPIs need whole)
+    rows: dict[str, array[float]] = {k: array("d") for k in _SERIES}
     traffic_rows: dict[int, list[tuple[float, tuple[float, ...]]]] = {}
     diag_rows: dict[str, list[tuple[float, float]]] = {}
     ids = {
@@ -114,7 +117,9 @@ def read_run_log(path: str | Path, database: CanDatabase | None = None) -> RunLo
                 if k not in ("DiagPage", "E2E_CRC", "E2E_Counter"):
                     diag_rows.setdefault(k, []).append((t, x))
             return
-        rows[name].append((t, tuple(v[s] for s in _SERIES[name])))
+        buf = rows[name]
+        buf.append(t)
+        buf.extend([v[s] for s in _SERIES[name]])
 
     errors: list[LogLineError] = []
     frames = 0
@@ -142,10 +147,9 @@ def read_run_log(path: str | Path, database: CanDatabase | None = None) -> RunLo
     for n, ts, _, vals in before_sync:  # a log without any sync frame: its own stamps
         add(n, ts, vals)
     series = {}
-    for name, r in rows.items():
-        t = np.array([a for a, _ in r], dtype=float)
-        cols = np.array([b for _, b in r], dtype=float).reshape(len(r), len(_SERIES[name]))
-        series[name] = Series(t, {s: cols[:, i] for i, s in enumerate(_SERIES[name])})
+    for name, flat in rows.items():
+        m = np.array(flat, dtype=float).reshape(-1, 1 + len(_SERIES[name]))
+        series[name] = Series(m[:, 0].copy(), {s: m[:, i + 1] for i, s in enumerate(_SERIES[name])})
     traffic = {}
     for idx, r in traffic_rows.items():
         t = np.array([a for a, _ in r])
