@@ -140,6 +140,9 @@ class MonitorLimits:
     envelope_speed_max_mps: float = field(metadata=rng(gt=0))
     """Largest plausible speed: the envelope uses it for a non-finite or larger measured
     speed (the most conservative envelope)."""
+    planning_margin: float = field(metadata=rng(ge=0, lt=0.5))
+    """The MPC and the planners stay this fraction inside the monitor's limits
+    (:mod:`ecu.calib.limits`): in normal driving the monitor never clips."""
 
 
 @dataclass(frozen=True)

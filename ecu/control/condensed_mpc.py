@@ -16,10 +16,21 @@ import numpy as np
 import scipy.sparse as sp
 
 from ecu.calib.control_config import ControlConfig
+from ecu.calib.limits import Limits
 from ecu.calib.osqp_settings import OsqpSettings
 from ecu.solvers.qp import Blocks, Qp, QpInfo, QpStatus
 
-__all__ = ["INPUT_SCALE", "CondensedMpcQp", "QpProblem", "condense", "input_bounds"]
+__all__ = [
+    "INPUT_SCALE",
+    "CondensedMpcQp",
+    "InputLimits",
+    "QpProblem",
+    "condense",
+    "feasible_limits",
+    "input_bounds",
+    "project",
+    "trajectory_limits",
+]
 
 #: Decision-variable scale per input: steering in rad, wheel torque in kN m.
 INPUT_SCALE = np.array([1.0, 1000.0])
@@ -70,6 +81,81 @@ def input_bounds(config: ControlConfig) -> dict[str, np.ndarray]:
         "increment_min": np.array([-b.steer_increment_max_rad, b.wheel_torque_increment_min_nm]),
         "increment_max": np.array([b.steer_increment_max_rad, b.wheel_torque_increment_max_nm]),
     }
+
+
+@dataclass(frozen=True)
+class InputLimits:
+    """Per-step bounds of one solve (eqs. 51-52 with values that change every cycle, e.g.
+    the steering rate of the lateral-jerk envelope at the current speed), SI, each (Nc, nu):
+    ``lo <= u_j <= hi`` and ``dlo <= u_j - u_{j-1} <= dhi`` (``u_{-1}``: the previous input)."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    dlo: np.ndarray
+    dhi: np.ndarray
+
+
+def feasible_limits(limits: InputLimits, input_prev: np.ndarray) -> InputLimits:
+    """The same limits with each step's box widened just enough that a sequence from
+    ``input_prev`` can meet every bound (forward reachability, step by step): a previous
+    input outside the box (the speed rose and the lateral envelope narrowed) is brought back
+    at the largest allowed increment, as the output monitor does, instead of an infeasible QP.
+    (Plain floats: ~50 x faster than numpy on 2-vectors.)"""
+    lo, hi = limits.lo.tolist(), limits.hi.tolist()
+    dlo, dhi = limits.dlo.tolist(), limits.dhi.tolist()
+    prev = np.asarray(input_prev, dtype=float).tolist()
+    for i in range(len(prev)):
+        r_lo = r_hi = prev[i]
+        for j in range(len(lo)):
+            r_lo += dlo[j][i]
+            r_hi += dhi[j][i]
+            lj = lo[j][i] = min(lo[j][i], r_hi)
+            hj = hi[j][i] = max(hi[j][i], r_lo)
+            r_lo, r_hi = max(lj, r_lo), min(hj, r_hi)
+    return InputLimits(np.array(lo), np.array(hi), limits.dlo, limits.dhi)
+
+
+def project(u: np.ndarray, limits: InputLimits, input_prev: np.ndarray) -> np.ndarray:
+    """``u`` (Nc, nu) made to meet ``limits`` exactly, step by step (each input clamped into
+    its box and into the increment window of the one before). For :func:`feasible_limits`'
+    output a point that meets them up to the solver's tolerance moves by that tolerance."""
+    out = np.asarray(u, dtype=float).tolist()
+    lo, hi = limits.lo.tolist(), limits.hi.tolist()
+    dlo, dhi = limits.dlo.tolist(), limits.dhi.tolist()
+    prev0 = np.asarray(input_prev, dtype=float).tolist()
+    for i in range(len(prev0)):
+        prev = prev0[i]
+        for j in range(len(out)):
+            a, b = prev + dlo[j][i], prev + dhi[j][i]
+            w_lo, w_hi = max(lo[j][i], a), min(hi[j][i], b)
+            if w_lo > w_hi:  # only for limits not made feasible: the increment bound wins
+                w_lo, w_hi = (a, a) if lo[j][i] < a else (b, b)
+            prev = out[j][i] = min(max(out[j][i], w_lo), w_hi)
+    return np.array(out)
+
+
+def trajectory_limits(
+    config: ControlConfig, limits: Limits | None, speed_mps: float, n_steps: int
+) -> InputLimits:
+    """This cycle's bounds of the trajectory MPCs' inputs (steering-wheel angle, wheel
+    torque): Table A1's (eqs. 51-52) and, inside them, the run's limits less their margin
+    (:mod:`ecu.calib.limits`) at the current speed: the lateral-acceleration envelope and the
+    steering increment of the lateral-jerk envelope (ISO 11270) and the torque range and
+    rates the output monitor enforces. ``limits`` None: Table A1's bounds alone."""
+    b = input_bounds(config)
+    lo, hi = b["input_min"].copy(), b["input_max"].copy()
+    dlo, dhi = b["increment_min"].copy(), b["increment_max"].copy()
+    if limits is not None:
+        env = limits.mpc_steer_envelope_rad(speed_mps)
+        step = limits.mpc_steer_step_rad(speed_mps)
+        t_lo, t_hi = limits.mpc_torque_range_nm()
+        t_down, t_up = limits.mpc_torque_step_nm()
+        lo = np.maximum(lo, [-env, t_lo])
+        hi = np.minimum(hi, [env, t_hi])
+        dlo = np.maximum(dlo, [-step, -t_down])
+        dhi = np.minimum(dhi, [step, t_up])
+    t = (n_steps, 1)
+    return InputLimits(np.tile(lo, t), np.tile(hi, t), np.tile(dlo, t), np.tile(dhi, t))
 
 
 class CondensedMpcQp:
@@ -173,6 +259,16 @@ class CondensedMpcQp:
         self._p_last = p0
         self._p_cur = p0
 
+    def static_limits(self) -> InputLimits:
+        """The bounds given at construction, per step (SI)."""
+        t = (self.nc, 1)
+        return InputLimits(
+            np.tile(self.input_min, t),
+            np.tile(self.input_max, t),
+            np.tile(self._dmin_s[: self.nu] * self.scale, t),
+            np.tile(self._dmax_s[: self.nu] * self.scale, t),
+        )
+
     @property
     def n_variables(self) -> int:
         return self.n
@@ -234,20 +330,26 @@ class CondensedMpcQp:
         warm_start: np.ndarray | None = None,
         *,
         update_hessian: bool = True,
+        limits: InputLimits | None = None,
     ) -> tuple[np.ndarray, QpInfo]:
         """Solve for U, shape (Nc, nu) in SI units.
 
         ``sensitivity`` (Np*ny, Np*nu) and ``affine`` (Np*ny,) predict the outputs
         ``Z = affine + sensitivity @ U_full`` for absolute SI inputs; ``reference`` is
-        (Np*ny,); ``input_prev`` the input applied in the previous cycle (clamped into the
-        bounds first so the QP is always feasible). ``warm_start`` (Nc, nu) SI, default: the
-        previous solution shifted by one step. ``update_hessian=False`` keeps the factorised
-        P of the previous solve (valid only when the sensitivity is unchanged, e.g. an LTI
-        model): no refactorisation.
+        (Np*ny,); ``input_prev`` the input applied in the previous cycle (the monitor's output,
+        which may differ from the last solution). ``limits``: this cycle's per-step bounds
+        (default: the constructor's), widened by :func:`feasible_limits` so that the QP is
+        always feasible. The solution is projected onto them (:func:`project`): the solver's
+        tolerance never reaches the bounds' owner (the output monitor). ``warm_start`` (Nc, nu)
+        SI, default: the previous solution shifted by one step; either is projected onto this
+        cycle's bounds first (a warm start stays feasible when the monitor changed the previous
+        input). ``update_hessian=False`` keeps the factorised P of the previous solve (valid
+        only when the sensitivity is unchanged, e.g. an LTI model): no refactorisation.
         """
         nu, qp = self.nu, self._qp
         s_c = self.block(np.asarray(sensitivity, dtype=float)) * self._scale_tiled
-        u_prev = np.clip(np.asarray(input_prev, dtype=float), self.input_min, self.input_max)
+        u_prev = np.asarray(input_prev, dtype=float)
+        lim = feasible_limits(limits if limits is not None else self.static_limits(), u_prev)
         u_prev_s = u_prev / self.scale
         err0 = np.asarray(affine, dtype=float) - np.asarray(reference, dtype=float)
         qs = s_c * self._q_out[:, None]
@@ -256,9 +358,12 @@ class CondensedMpcQp:
         # P (Np*nu)^2 products, the costliest line here: only when it is handed to the solver
         p = 2.0 * (s_c.T @ qs) + self._p_const if update_hessian else self._p_last
         qp.q[:] = 2.0 * (qs.T @ err0) + self._q_prev_map @ u_prev_s
-        qp.set_bounds(
-            "increment", self._dmin_s[:nu] + u_prev_s, self._dmax_s[:nu] + u_prev_s, at=slice(0, nu)
-        )
+        sc = self.scale
+        qp.set_bounds("input", (lim.lo / sc).reshape(-1), (lim.hi / sc).reshape(-1))
+        d_lo, d_hi = (lim.dlo / sc).reshape(-1), (lim.dhi / sc).reshape(-1)
+        d_lo[:nu] += u_prev_s
+        d_hi[:nu] += u_prev_s
+        qp.set_bounds("increment", d_lo, d_hi)
         self._p_cur, self._solved_once = p, True
         # a kept P was checked when it was handed over
         if update_hessian and not np.all(np.isfinite(p)):
@@ -267,9 +372,14 @@ class CondensedMpcQp:
             qp.set_P(np.take(p, self._p_flat))
         warm_x = warm_y = None
         if warm_start is not None:
-            warm_x = (np.asarray(warm_start, dtype=float).reshape(-1)) / self._scale_tiled
+            warm_x = np.asarray(warm_start, dtype=float).reshape(self.nc, nu)
         elif (shifted := self.shifted_warm_start()) is not None:
-            warm_x, warm_y = shifted
+            warm_x = shifted[0].reshape(self.nc, nu) * sc
+            warm_y = shifted[1]
+        if warm_x is not None and np.all(np.isfinite(warm_x)):
+            warm_x = (project(warm_x, lim, u_prev) / sc).reshape(-1)
+        elif warm_x is not None:
+            warm_x = None
         sol = qp.solve(warm_x, warm_y, validate=True)
         info = sol.info
         if info.status == QpStatus.INVALID_PROBLEM:
@@ -278,8 +388,15 @@ class CondensedMpcQp:
             self._hessian_set = True
             self._p_last = p
         if info.status != QpStatus.SOLVED and not info.inexact:
-            self.reset()
+            # the budget ran out (or the solve failed): the next warm start is the last good
+            # solution shifted once more, so that it stays aligned with time
+            shifted = self.shifted_warm_start()
+            if shifted is None:
+                self.reset()
+            else:
+                self._x_prev, self._y_prev = shifted
             return np.full((self.nc, nu), np.nan), info
-        self._x_prev = sol.x
+        u = project(sol.x.reshape(self.nc, nu) * sc, lim, u_prev)
+        self._x_prev = (u / sc).reshape(-1)
         self._y_prev = sol.y
-        return (sol.x * self._scale_tiled).reshape(self.nc, nu), info
+        return u, info

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ecu.calib.control_config import ControlConfig, load_control_config
+from ecu.calib.limits import Limits
 from ecu.calib.vehicle import VehicleCalibration, load_vehicle
 from ecu.control.actuation import Actuation, ActuationFlag
 from ecu.control.factory import make_controller
@@ -197,8 +198,15 @@ class ControlOutput:
 class Controller:
     """The control layer (module docstring)."""
 
-    def __init__(self, config: ControlConfig, vehicle: VehicleCalibration) -> None:
+    def __init__(
+        self, config: ControlConfig, vehicle: VehicleCalibration, limits: Limits | None = None
+    ) -> None:
+        """``limits``: the run's one set of limits (:meth:`Limits.derive`), shared by the MPC's
+        constraints and the output monitor; default: the control calibration's alone."""
         self.config = config
+        if limits is None:
+            limits = Limits.for_monitor(config.monitor, vehicle, config.sample_time_s)
+        self.limits = limits
         mc = config.ltv_mpc.model
         self.params = ModelParameters.from_vehicle(
             vehicle,
@@ -207,13 +215,11 @@ class Controller:
             combined_slip_cap=mc.combined_slip_cap,
             include_driving_resistance=mc.include_driving_resistance,
         )
-        self.mpc = make_controller(config, self.params)
+        self.mpc = make_controller(config, self.params, limits)
         self.reference = ReferenceGenerator(
             config.prediction_horizon, config.sample_time_s, config.reference.march_speed_floor_mps
         )
-        self.monitor = OutputMonitor.from_config(
-            config.monitor, config.fallback, vehicle, config.sample_time_s
-        )
+        self.monitor = OutputMonitor.from_limits(limits, config.fallback, vehicle)
         self.fallback = FallbackController(config.fallback, vehicle)
         self.actuation = Actuation(vehicle, config.actuation)
         self._started = False

@@ -11,8 +11,16 @@ from __future__ import annotations
 import numpy as np
 
 from ecu.calib.control_config import ControlConfig
+from ecu.calib.limits import Limits
 from ecu.control.bicycle_model import bicycle_lateral_model, zoh_expm
-from ecu.control.condensed_mpc import INPUT_SCALE, CondensedMpcQp, condense, input_bounds
+from ecu.control.condensed_mpc import (
+    INPUT_SCALE,
+    CondensedMpcQp,
+    InputLimits,
+    condense,
+    input_bounds,
+    trajectory_limits,
+)
 from ecu.control.interface import MpcReference, MpcSolution
 from ecu.control.model import N_STATES, ModelParameters, S
 from ecu.control.speed_loop import SpeedLoop
@@ -29,9 +37,13 @@ class Linear2DofMpc:
     ``r_w (m a + F_res(u))`` with ``a = K (u_ref - u)`` clipped, held over the horizon.
     """
 
-    def __init__(self, config: ControlConfig, params: ModelParameters) -> None:
+    def __init__(
+        self, config: ControlConfig, params: ModelParameters, limits: Limits | None = None
+    ) -> None:
         c = config.linear_mpc_2dof
         self.cfg = c
+        self.config = config
+        self.limits = limits
         self.ts = config.sample_time_s
         self.prediction_horizon = config.prediction_horizon
         self.control_horizon = config.control_horizon
@@ -82,7 +94,11 @@ class Linear2DofMpc:
             np.array([state[S.V], state[S.R], 0.0, 0.0]),
         )
         sens = sx[:, 3, :]
-        steer, info = self.qp.solve(sens, free[:, 3], reference.lateral_m, input_prev[:1])
+        lim = trajectory_limits(self.config, self.limits, float(state[S.U]), self.control_horizon)
+        steer_lim = InputLimits(lim.lo[:, :1], lim.hi[:, :1], lim.dlo[:, :1], lim.dhi[:, :1])
+        steer, info = self.qp.solve(
+            sens, free[:, 3], reference.lateral_m, input_prev[:1], limits=steer_lim
+        )
         # separate P speed loop
         u = float(state[S.U])
         torque = self.speed_loop.torque(u, float(reference.speed_mps[0]))

@@ -14,7 +14,14 @@ from __future__ import annotations
 import numpy as np
 
 from ecu.calib.control_config import ControlConfig
-from ecu.control.condensed_mpc import INPUT_SCALE, CondensedMpcQp, condense, input_bounds
+from ecu.calib.limits import Limits
+from ecu.control.condensed_mpc import (
+    INPUT_SCALE,
+    CondensedMpcQp,
+    condense,
+    input_bounds,
+    trajectory_limits,
+)
 from ecu.control.interface import MpcReference, MpcSolution
 from ecu.control.model import N_INPUTS, N_STATES, ModelParameters, S, discretise
 
@@ -52,8 +59,14 @@ class LtvMpc:
     #: output indices into the state vector: lateral position (eq. 34 frame), speed
     OUTPUTS = (S.Y, S.U)
 
-    def __init__(self, config: ControlConfig, params: ModelParameters) -> None:
+    def __init__(
+        self, config: ControlConfig, params: ModelParameters, limits: Limits | None = None
+    ) -> None:
         c = config.ltv_mpc
+        self.config = config
+        self.limits = limits
+        """The run's limits (:mod:`ecu.calib.limits`): the QP's steering and torque bounds at
+        the current speed are the output monitor's, less its margin. None: Table A1's."""
         self.ts = config.sample_time_s
         self.prediction_horizon = config.prediction_horizon
         self.control_horizon = config.control_horizon
@@ -145,7 +158,10 @@ class LtvMpc:
         z_lin = (traj[1:, out] + free[:, out]).reshape(-1)
         affine = z_lin - sens @ u_lin.reshape(-1)
         ref = np.column_stack((reference.lateral_m, reference.speed_mps)).reshape(-1)
-        u_blocks, info = self.qp.solve(sens, affine, ref, input_prev)
+        limits = trajectory_limits(
+            self.config, self.limits, float(state[S.U]), self.control_horizon
+        )
+        u_blocks, info = self.qp.solve(sens, affine, ref, input_prev, limits=limits)
         self._age += 1
         if not info.ok:
             return MpcSolution(

@@ -40,6 +40,18 @@ import numpy as np
 
 from dbc.enums import CmdSource as CommandSource
 from ecu.calib.control_config import FallbackConfig, MonitorLimits
+from ecu.calib.limits import LateralGeometry, Limits
+
+__all__ = [
+    "CLIPPING_FLAGS",
+    "CommandSource",
+    "FallbackController",
+    "LateralGeometry",
+    "LimitFlag",
+    "LocalPath",
+    "MonitoredCommand",
+    "OutputMonitor",
+]
 from ecu.calib.vehicle import VehicleCalibration
 
 
@@ -81,38 +93,6 @@ class MonitoredCommand:
     flags: LimitFlag
     shifted_steps: int
     """Cycles since the MPC solution in use was computed (0 for a fresh one)."""
-
-
-@dataclass(frozen=True)
-class LateralGeometry:
-    """Vehicle numbers of the steady-state lateral acceleration estimate."""
-
-    steering_ratio: float
-    wheelbase_m: float
-    stability_factor_s2pm2: float
-
-    @classmethod
-    def from_vehicle(cls, vehicle: VehicleCalibration) -> LateralGeometry:
-        c, t = vehicle.chassis, vehicle.tyre_single_track
-        l = c.wheelbase_m
-        k = abs(t.By * t.Cy)  # slope of eq. 37 at zero slip per unit load
-        fzf = c.mass_kg * vehicle.gravity_mps2 * c.cog_to_rear_axle_m / l
-        fzr = c.mass_kg * vehicle.gravity_mps2 * c.cog_to_front_axle_m / l
-        cf, cr = k * fzf, k * fzr
-        kst = c.mass_kg * (c.cog_to_rear_axle_m / cf - c.cog_to_front_axle_m / cr) / (l * l)
-        return cls(vehicle.steering.ratio, l, kst)
-
-    def gain(self, speed_mps: float) -> float:
-        """Steady-state a_y per rad of steering-wheel angle [m/s^2/rad]."""
-        u2 = speed_mps * speed_mps
-        return u2 / (
-            self.steering_ratio
-            * self.wheelbase_m
-            * max(1.0 + self.stability_factor_s2pm2 * u2, 0.1)
-        )
-
-    def lateral_accel(self, steer_wheel_angle_rad: float, speed_mps: float) -> float:
-        return self.gain(speed_mps) * steer_wheel_angle_rad
 
 
 @dataclass(frozen=True)
@@ -181,25 +161,27 @@ class FallbackController:
 class OutputMonitor:
     """Fallback chain + limits (module docstring). One instance per control loop."""
 
-    def __init__(
-        self,
-        limits: MonitorLimits,
-        fallback: FallbackConfig,
-        *,
-        sample_time_s: float,
-        geometry: LateralGeometry,
-        hold_torque_nm: float,
-    ) -> None:
+    def __init__(self, limits: Limits, fallback: FallbackConfig, *, hold_torque_nm: float) -> None:
         self.lim = limits
-        self.ts = sample_time_s
-        self.geometry = geometry
+        self.ts = limits.sample_time_s
+        self.geometry = limits.geometry
         self.max_shifted_steps = fallback.max_shifted_steps
         self.hold_torque_nm = -abs(hold_torque_nm)
-        self.steer_max = math.radians(limits.steer_wheel_angle_max_deg)
-        self.steer_step = math.radians(limits.steer_wheel_rate_max_degps) * sample_time_s
-        self.torque_up = limits.wheel_torque_rate_up_nmps * sample_time_s
-        self.torque_down = limits.wheel_torque_rate_down_nmps * sample_time_s
+        self.steer_max = limits.steer_wheel_angle_max_rad
+        self.steer_step = limits.steer_rate_step_rad()
+        self.torque_up = limits.wheel_torque_rate_up_nmps * self.ts
+        self.torque_down = limits.wheel_torque_rate_down_nmps * self.ts
         self.reset()
+
+    @classmethod
+    def from_limits(
+        cls, limits: Limits, fallback: FallbackConfig, vehicle: VehicleCalibration
+    ) -> OutputMonitor:
+        """The monitor of a run: the run's one set of limits (:mod:`ecu.calib.limits`)."""
+        hold = (
+            vehicle.chassis.mass_kg * fallback.hold_decel_mps2 * vehicle.wheels.effective_radius_m
+        )
+        return cls(limits, fallback, hold_torque_nm=hold)
 
     @classmethod
     def from_config(
@@ -209,15 +191,8 @@ class OutputMonitor:
         vehicle: VehicleCalibration,
         sample_time_s: float,
     ) -> OutputMonitor:
-        hold = (
-            vehicle.chassis.mass_kg * fallback.hold_decel_mps2 * vehicle.wheels.effective_radius_m
-        )
-        return cls(
-            limits,
-            fallback,
-            sample_time_s=sample_time_s,
-            geometry=LateralGeometry.from_vehicle(vehicle),
-            hold_torque_nm=hold,
+        return cls.from_limits(
+            Limits.for_monitor(limits, vehicle, sample_time_s), fallback, vehicle
         )
 
     def reset(self, steer_wheel_angle_rad: float = 0.0, wheel_torque_nm: float = 0.0) -> None:
@@ -273,17 +248,17 @@ class OutputMonitor:
     ) -> tuple[float, float, LimitFlag]:
         """Clamp a finite command to the limits (module docstring)."""
         flags = LimitFlag.NONE
-        speed = abs(speed_mps)
-        if not speed <= self.lim.envelope_speed_max_mps:  # also NaN
+        lim = self.lim
+        speed, implausible = lim.envelope_speed(speed_mps)
+        if implausible:
             flags |= LimitFlag.SPEED_IMPLAUSIBLE
-            speed = self.lim.envelope_speed_max_mps
         gain = self.geometry.gain(speed)
         env = self.steer_max
         step = self.steer_step
         step_j = math.inf
         if gain > 0.0:
-            env_ay = self.lim.lateral_accel_max_mps2 / gain
-            step_j = self.lim.lateral_jerk_max_mps3 * self.ts / gain
+            env_ay = lim.lateral_accel_max_mps2 / gain
+            step_j = lim.steer_jerk_step_rad(speed)
             if env_ay < env:
                 env = env_ay
                 if abs(steer) > env_ay:

@@ -91,6 +91,12 @@ monitor:
   lateral_accel_max_mps2: 3.0
   lateral_jerk_max_mps3: 5.0
   envelope_speed_max_mps: 70.0           # envelope speed for a non-finite or larger speed
+  # One set of limits (DESIGN sec. 9, issue #16; ecu/calib/limits.py): the MPC's steering-rate,
+  # lateral-envelope and torque constraints and the planners' lateral jerk are these limits
+  # times (1 - planning_margin). 2 %: the MPC projects its solution onto its own bounds (the
+  # QP's tolerance, ~4e-4 rad, would be 4 % of a 0.6 deg step at 30 m/s), so the margin only
+  # covers rounding and the speed change of a shifted solution (< 1 % per 0.1 m/s at 20 m/s).
+  planning_margin: 0.02
 
 # Fallback chain: MPC -> previous solution shifted (up to max_shifted_steps cycles) ->
 # pure-pursuit + P speed controller -> HOLD (steering held, gentle braking).
