@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
         "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
         "machine": platform.machine(),
         "timings": {k: stats(timer.samples[k]) for k in order if k in timer.samples},
-        "qp_iterations": {"median": median(iters), "max": int(np.max(iters))},
+        "qp_iterations": {"median": median(iters), "p99": percentile(iters, 99), "max": int(np.max(iters))},
         "qp_solved_fraction": float(np.mean(np.asarray(statuses) == 1)),
         "mpc_source_fraction": float(np.mean(np.asarray(sources) == 0)),
         "max_abs_lateral_error_m": float(np.nanmax(np.abs(lat_err))),

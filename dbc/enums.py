@@ -94,6 +94,7 @@ class DiagPage(IntEnum):
     MONITOR_STEER = 4
     MONITOR_LATERAL = 5
     MONITOR_TORQUE_GUARDS = 6
+    MPC_AND_COURSE = 7
 
 
 class Gear(IntEnum):

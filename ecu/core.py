@@ -28,6 +28,7 @@ import numpy as np
 
 from ecu.calib.control_config import ControlConfig
 from ecu.calib.ecu_config import EcuConfig
+from ecu.calib.limits import Limits
 from ecu.calib.planning_config import PlanningConfig
 from ecu.calib.road import Road
 from ecu.calib.vehicle import VehicleCalibration
@@ -41,6 +42,7 @@ from ecu.planning.planner import ExternalSpeedProfile, Planner, PlanningRequest
 from ecu.safety.monitor import CLIPPING_FLAGS, CommandSource, LimitFlag
 from ecu.safety.plausibility import projection
 from ecu.safety.supervision import ControllerState, FaultCode, SupervisionStatus, Supervisor
+from ecu.solvers.qp import QpStatus
 from ecu.tactical.state_machine import (
     HostState,
     LaneInfo,
@@ -67,7 +69,7 @@ MONITOR_LIMITS = (
     LimitFlag.TORQUE_RATE,
 )
 """The output-monitor limits counted per limit (``ADAS_Diag`` pages 4-6)."""
-DIAG_PAGES = 7
+DIAG_PAGES = 8
 STEER_REQUEST_MAX_RAD = math.radians(500.0)
 """``ADAS_SteerCmd.SteerWheelAngleReq``'s DBC range (a held angle sent in a fault cycle)."""
 CYCLE_STAGES = ("rx", "tactical", "planning", "control", "tx")
@@ -214,6 +216,10 @@ class CoreCounters:
     """Per :data:`MONITOR_LIMITS`."""
     cycle_exceptions: int
     rx_timeouts: int
+    mpc_iterations_max: int = 0
+    """Largest MPC iteration count in one cycle since the last ``ADAS_Diag`` page 7."""
+    mpc_budget_exhausted: int = 0
+    course_infeasible: int = 0
 
 
 @dataclass(frozen=True)
@@ -261,6 +267,14 @@ class CoreStats:
     """Exceptions caught in a cycle or the receive path: each latches FAULT, INTERNAL_ERROR."""
     stage_s: dict[str, float] = field(default_factory=dict)
     """Last cycle's compute time per stage (keys :data:`CYCLE_STAGES`), seconds."""
+    mpc_iterations: int = 0
+    """The last engaged cycle's MPC iterations (0: no solve)."""
+    mpc_iterations_window_max: int = 0
+    """Largest per-cycle MPC iterations since ``ADAS_Diag`` page 7 was last sent."""
+    mpc_budget_exhausted: int = 0
+    """Cycles in which the MPC's iteration budget ran out (the shifted solution was used)."""
+    course_infeasible: int = 0
+    """Plans adopted whose course could not be followed within the limits any more."""
 
 
 # ------------------------------------------------------------------------------ planning port
@@ -338,7 +352,14 @@ class EcuCore:
         self.tactical = TacticalLayer(
             config.ecu.tactical, LaneInfo(road.lanes.count, road.lanes.width_m)
         )
-        self.controller = Controller(config.control, vehicle)
+        # one set of limits for planner, MPC and monitor (DESIGN.md §9, issue #16)
+        self.limits = Limits.derive(
+            vehicle,
+            config.control,
+            config.planning,
+            config.lateral_accel_max_mps2 * config.ecu.driving.planner_lateral_margin,
+        )
+        self.controller = Controller(config.control, vehicle, self.limits)
         self.acc = AccMpc(config.control.acc, vehicle.chassis.length_m)
         ch = vehicle.chassis
         self.host_length_m = ch.length_m
@@ -528,6 +549,7 @@ class EcuCore:
             if out.source != CommandSource.MPC and out.mpc is None:
                 self.stats.qp_failures += 1
             self.count_monitor(out.limit_flags)
+            self.count_mpc(out)
         elif out is None and c.st is not None:
             self.last_cmd = (c.st.steer_wheel_angle_rad, 0.0, 0.0, 0.0)
 
@@ -544,6 +566,14 @@ class EcuCore:
         for flag in MONITOR_LIMITS:
             if clipped & flag:
                 self.stats.monitor_limits[flag] += 1
+
+    def count_mpc(self, out: ControlOutput) -> None:
+        """The MPC's iterations this cycle and whether its budget ran out (page 7)."""
+        st = self.stats
+        st.mpc_iterations = out.qp_iterations
+        st.mpc_iterations_window_max = max(st.mpc_iterations_window_max, out.qp_iterations)
+        if out.qp_status == QpStatus.MAX_ITER_REACHED:
+            st.mpc_budget_exhausted += 1
 
     # ------------------------------------------------------------------ outputs
     def _outputs(self, c: _Cycle, t_mark: float) -> CycleOutputs:
@@ -564,8 +594,8 @@ class EcuCore:
             steer=SteerCommand(enable, CommandSource(source), steer),
             torque=TorqueCommand(enable, drive, brake, throttle),
             status=status,
-            diag_page=self._next_diag_page(),
-            counters=self.counters(),
+            diag_page=(page := self._next_diag_page()),
+            counters=self.counters(page),
             plan=self._plan_report(c.now_s, d),
             plan_points=self.plan_points(c.now_s),
             qp_solve_s=out.qp_solve_time_s if out is not None else 0.0,
@@ -654,8 +684,13 @@ class EcuCore:
         self._diag_page = (page + 1) % DIAG_PAGES
         return page
 
-    def counters(self) -> CoreCounters:
+    def counters(self, page: int | None = None) -> CoreCounters:
+        """The counters as of now; ``page``: the ``ADAS_Diag`` page sent with them (page 7
+        ends the window of the MPC iteration maximum)."""
         st = self.stats
+        iter_max = st.mpc_iterations_window_max
+        if page == DIAG_PAGES - 1:
+            st.mpc_iterations_window_max = 0
         return CoreCounters(
             qp_failures=st.qp_failures,
             fallback_cycles=st.fallback_cycles,
@@ -665,6 +700,9 @@ class EcuCore:
             monitor_limits=tuple(st.monitor_limits[f] for f in MONITOR_LIMITS),
             cycle_exceptions=st.cycle_exceptions,
             rx_timeouts=sum(m.timeouts for m in self.supervisor.monitors.values()),
+            mpc_iterations_max=iter_max,
+            mpc_budget_exhausted=st.mpc_budget_exhausted,
+            course_infeasible=st.course_infeasible,
         )
 
     def abandon(self, now_s: float, step: int | None = None) -> CycleOutputs:
@@ -692,8 +730,8 @@ class EcuCore:
             steer=SteerCommand(False, hold, steer),
             torque=TorqueCommand(False, 0.0, 0.0, 0.0),
             status=StatusReport(*fault, source=hold, tactical_state=0, plan_valid=False),
-            diag_page=self._next_diag_page(),
-            counters=self.counters(),
+            diag_page=(page := self._next_diag_page()),
+            counters=self.counters(page),
             events=self.take_events(),
         )
 

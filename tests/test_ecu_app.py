@@ -261,16 +261,17 @@ def test_an_adopted_plan_is_sent_as_eight_points_in_the_cycle_it_takes_effect(ri
     assert len(adopted) == core.stats.plans_adopted == core.stats.plan_reports
 
 
-def test_diag_pages_rotate_through_all_seven(rig):
+def test_diag_pages_rotate_through_all_eight(rig):
     app, _, run, _ = rig
     stats = app.core.stats
     stats.monitor_interventions = 70_000  # saturates at 65535
     by_flag = dict(zip(stats.monitor_limits, range(11, 17), strict=True))
     stats.monitor_limits.update(by_flag)
     limits = {name: by_flag[flag] for name, flag in MONITOR_LIMIT_SIGNALS.items()}
-    run(15)
+    stats.mpc_budget_exhausted = 7
+    run(17)
     diag = [v for _, name, v in run.frames if name == "ADAS_Diag"]
-    assert [int(v["DiagPage"]) for v in diag] == [k % 7 for k in range(15)]
+    assert [int(v["DiagPage"]) for v in diag] == [k % 8 for k in range(17)]
     last = {int(v["DiagPage"]): v for v in diag}
     assert last[4]["MonitorInterventions"] == 65535
     assert stats.monitor_limits == by_flag  # no clip in these cycles
@@ -279,6 +280,10 @@ def test_diag_pages_rotate_through_all_seven(rig):
                         6: ("MonTorqueRate",)}.items():  # fmt: skip
         for name in names:
             assert last[page][name] == limits[name]
+    # page 7: the MPC's largest per-cycle iteration count of its window, and the budget count
+    pages7 = [v for v in diag if int(v["DiagPage"]) == 7]
+    assert pages7 and all(v["MpcBudgetExhausted"] >= 7 for v in pages7)
+    assert all(v["MpcIterMax"] >= 0 for v in pages7)
 
 
 def test_disengage_frame_on_shutdown(rig):

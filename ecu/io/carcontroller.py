@@ -28,7 +28,8 @@ MONITOR_LIMIT_SIGNALS = {
     "MonTorque": LimitFlag.TORQUE,
     "MonTorqueRate": LimitFlag.TORQUE_RATE,
 }
-"""``ADAS_Diag`` pages 4-6: the cycles in which each output-monitor limit clipped."""
+"""``ADAS_Diag`` pages 4-6: the cycles in which each output-monitor limit clipped (page 7: the
+MPC's iterations and the course feasibility)."""
 _COUNTER_MAX = 65535
 
 
@@ -183,6 +184,12 @@ def _page_counters(page: int, c: CoreCounters, rx: RxCounts, timing: LoopTiming)
             "MonLatAccel": mon["MonLatAccel"],
             "MonLatJerk": mon["MonLatJerk"],
             "MonTorque": mon["MonTorque"],
+        }
+    if page == 7:
+        return {
+            "MpcIterMax": c.mpc_iterations_max,
+            "MpcBudgetExhausted": c.mpc_budget_exhausted,
+            "CourseInfeasible": c.course_infeasible,
         }
     return {
         "MonTorqueRate": mon["MonTorqueRate"],
