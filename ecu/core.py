@@ -358,6 +358,7 @@ class EcuCore:
             config.control,
             config.planning,
             config.lateral_accel_max_mps2 * config.ecu.driving.planner_lateral_margin,
+            config.ecu.driving.planner_lateral_jerk_margin,
         )
         self.controller = Controller(config.control, vehicle, self.limits)
         self.acc = AccMpc(config.control.acc, vehicle.chassis.length_m)
@@ -809,6 +810,7 @@ class EcuCore:
             external_speed=self._acc_profile() if kind == PlanKind.FOLLOW else None,
             lateral_accel_max_mps2=cfg.lateral_accel_max_mps2
             * cfg.ecu.driving.planner_lateral_margin,
+            lateral_jerk_max_mps3=self.limits.planned_lateral_jerk_max_mps3,
             lead_gap_m=self._gap_m(d.lead, s) if d.lead is not None else math.nan,
             path_planning=cfg.path_planning,
         )
@@ -917,9 +919,21 @@ class EcuCore:
         if plan is not None and plan is not self.plan:
             if plan.fallback or plan.speed_fallback:
                 self.stats.planner_failures += 1
+            self._count_course(plan)
             self.plan = plan
             self.stats.plans_adopted += 1
             self._plan_report_due = True
+
+    def _count_course(self, plan: Plan) -> None:
+        """A plan whose course could not be followed within the limits any more (issue #16):
+        counted (``ADAS_Diag.CourseInfeasible``), and an event when it starts."""
+        was = self.plan is not None and self.plan.course_infeasible
+        if plan.course_infeasible:
+            self.stats.course_infeasible += 1
+            if not was:
+                self.emit("course_infeasible", t=round(plan.stamp_s, 3),
+                          station_m=round(float(plan.station_m[0]), 1),
+                          speed_mps=round(float(plan.speed_mps[0]), 2))  # fmt: skip
 
     def _standstill_hold(
         self,

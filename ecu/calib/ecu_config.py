@@ -160,6 +160,10 @@ class DrivingParams:
     """The speed planner plans to this fraction of ``lateral_accel_max_mps2``: replanning
     every 100 ms must not find the host above its own envelope in a bend (an infeasible start
     is flagged as a planner fallback)."""
+    planner_lateral_jerk_margin: float = field(metadata=rng(gt=0.2, le=1))
+    """The speed planner keeps the path's lateral jerk (``v^3 |dkappa/ds|``) to this fraction
+    of the output monitor's ISO 11270 limit: the MPC's steering corrections need the rest
+    (issue #16, :mod:`ecu.calib.limits`)."""
     monitor_lateral_margin: float = field(metadata=rng(ge=1, le=3))
     """The output monitor's lateral-acceleration envelope is at least this times the planned
     limit (it must never clip a plan the planner considers feasible)."""

@@ -8,7 +8,9 @@ calibration, and every layer reads its numbers from it:
   acceleration and jerk, steering-wheel angle and rate, wheel-torque range and rates);
 * the MPC and the planners stay ``margin`` (a fraction, stated in ``control.yaml``) inside
   them: :meth:`Limits.mpc_steer_step_rad`, :meth:`Limits.mpc_steer_envelope_rad`,
-  :meth:`Limits.mpc_torque_step_nm`, :attr:`Limits.planned_lateral_jerk_mps3`.
+  :meth:`Limits.mpc_torque_step_nm`; the speed plan keeps its own, lower, numbers
+  (:attr:`Limits.planned_lateral_accel_max_mps2`, :attr:`Limits.planned_lateral_jerk_max_mps3`)
+  so that the MPC has room for its corrections.
 
 Lateral quantities from the steering-wheel angle use the steady-state single-track gain
 (linear tyres, stability factor K)::
@@ -93,6 +95,9 @@ class Limits:
     # --- planned (the speed planner's own numbers)
     planned_lateral_accel_max_mps2: float
     """The speed plan's ``v^2 |kappa|`` bound (below the monitor's envelope)."""
+    planned_lateral_jerk_max_mps3: float
+    """The speed plan's ``v^3 |dkappa/ds|`` bound (below the monitor's jerk limit less the
+    margin: the MPC's corrections need the rest)."""
     accel_max_mps2: float
     decel_max_mps2: float
     """Comfort braking of the speed plan (positive)."""
@@ -111,15 +116,22 @@ class Limits:
         control: ControlConfig,
         planning: PlanningConfig,
         planned_lateral_accel_max_mps2: float,
+        planner_lateral_jerk_margin: float,
     ) -> Limits:
         """The run's limits: ``control.monitor`` (overrides already applied), the speed
-        planner's calibration, the vehicle's lateral geometry."""
+        planner's calibration, the vehicle's lateral geometry; the planners plan to
+        ``planned_lateral_accel_max_mps2`` and to ``planner_lateral_jerk_margin`` times the
+        monitor's lateral jerk (ecu.yaml ``driving``)."""
         lim = cls.for_monitor(control.monitor, vehicle, control.sample_time_s)
         sp = planning.speed
         acc = control.acc
         return replace(
             lim,
             planned_lateral_accel_max_mps2=float(planned_lateral_accel_max_mps2),
+            planned_lateral_jerk_max_mps3=min(
+                planner_lateral_jerk_margin * lim.lateral_jerk_max_mps3,
+                lim.inside * lim.lateral_jerk_max_mps3,
+            ),
             accel_max_mps2=sp.accel_max_mps2,
             decel_max_mps2=sp.decel_max_mps2,
             emergency_decel_mps2=sp.emergency_decel_mps2,
@@ -149,6 +161,7 @@ class Limits:
             lateral_jerk_max_mps3=m.lateral_jerk_max_mps3,
             envelope_speed_max_mps=m.envelope_speed_max_mps,
             planned_lateral_accel_max_mps2=nan,
+            planned_lateral_jerk_max_mps3=nan,
             accel_max_mps2=nan,
             decel_max_mps2=nan,
             emergency_decel_mps2=nan,
@@ -211,11 +224,6 @@ class Limits:
             self.inside * self.wheel_torque_rate_up_nmps * ts,
         )
 
-    @property
-    def planned_lateral_jerk_mps3(self) -> float:
-        """The lateral jerk the planners plan to (ISO 11270 envelope, inside the margin)."""
-        return self.inside * self.lateral_jerk_max_mps3
-
     # ------------------------------------------------------------------ speed caps
     def curvature_speed_cap_mps(self, curvature_1pm: np.ndarray) -> np.ndarray:
         """``v^2 |kappa| <= a_y,max``: the speed cap per point (inf on a straight)."""
@@ -228,4 +236,4 @@ class Limits:
         (module docstring), as a speed cap per point (inf where the curvature is constant)."""
         k = np.abs(np.asarray(curvature_rate_1pm2, dtype=float))
         with np.errstate(divide="ignore"):
-            return np.where(k > 0.0, np.cbrt(self.planned_lateral_jerk_mps3 / k), np.inf)
+            return np.where(k > 0.0, np.cbrt(self.planned_lateral_jerk_max_mps3 / k), np.inf)

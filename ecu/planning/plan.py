@@ -42,6 +42,7 @@ class Plan:
         solve_time_s: compute time the planner spent on it [s] (for the status frame).
         fallback: True when the path QP could not solve (or the corridor was closed) and the
             planner returned its defined fallback path.
+        course_infeasible: see the attribute.
         speed_fallback: True when the speed plan is the flagged maximum-deceleration profile
             (the host was above even the emergency-braking envelope): a defined answer that the
             controller follows, counted for diagnostics but not a planner failure.
@@ -62,6 +63,10 @@ class Plan:
     speed_fallback: bool = False
     target_lane: int = 0
     lead_gap_m: float = field(default=float("nan"))
+    course_infeasible: bool = False
+    """The road ahead could not be followed within the limits from the current speed with
+    comfort braking: the speed plan brakes harder, inside the friction circle, along the
+    planned path (issue #16: the ECU reports it, ``ADAS_Diag.CourseInfeasible``)."""
 
     def __post_init__(self) -> None:
         n = self.station_m.shape[0]

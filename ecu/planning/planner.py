@@ -25,6 +25,7 @@ import numpy as np
 from ecu.calib.planning_config import PlanningConfig, load_planning_config
 from ecu.calib.road import MapSpec, Road, load_road
 from ecu.calib.vehicle import VehicleCalibration, load_vehicle
+from ecu.planning.course import CourseLookahead
 from ecu.planning.lane_change import LaneChangeProfile
 from ecu.planning.path import PathPlanner, PathResult, RoadObstacle, path_geometry
 from ecu.planning.plan import Plan, PlanKind
@@ -88,6 +89,9 @@ class PlanningRequest:
     speed_cap_mps: float = math.inf
     external_speed: ExternalSpeedProfile | None = None
     lateral_accel_max_mps2: float | None = None
+    lateral_jerk_max_mps3: float | None = None
+    """The lateral jerk the speed plan keeps (``v^3 |dkappa/ds|``, ISO 11270; the run's
+    :class:`ecu.calib.limits.Limits`); None: no lateral-jerk bound."""
     lead_gap_m: float = math.nan
     path_curvature_1pm: float | None = None
     """Curvature the new path must start with; None: stitched from the previous plan."""
@@ -116,6 +120,8 @@ class PlanningRequest:
             raise ValueError(f"a {self.kind.name} request needs its lane_change profile")
         if self.lateral_accel_max_mps2 is not None and not self.lateral_accel_max_mps2 > 0:
             raise ValueError("lateral_accel_max_mps2 must be > 0")
+        if self.lateral_jerk_max_mps3 is not None and not self.lateral_jerk_max_mps3 > 0:
+            raise ValueError("lateral_jerk_max_mps3 must be > 0")
 
 
 COURSE_APPROACH_M = 20.0
@@ -141,6 +147,7 @@ class Planner:
         self._previous: Plan | None = None
         self._previous_path_fallback = False
         self._course_path: PathResult | None = None
+        self._lookahead: dict[tuple[float, float | None, bool], CourseLookahead] = {}
 
     def reset(self) -> None:
         """Forget the previous plan (no curvature stitching on the next one)."""
@@ -358,10 +365,47 @@ class Planner:
             speed_fallback=speed.fallback,
             target_lane=target_lane,
             lead_gap_m=request.lead_gap_m,
+            course_infeasible=speed.infeasible_start,
         )
         self._previous = plan
         self._previous_path_fallback = path.fallback
         return plan
+
+    def lookahead(
+        self, lateral_accel_max_mps2: float, lateral_jerk_max_mps3: float | None, course: bool
+    ) -> CourseLookahead:
+        """The course's backward speed envelope over the whole map (:mod:`ecu.planning.course`)
+        for these limits, cached: the road centreline's curvature and, with ``course``, the
+        optimised path of the map's reference course (:meth:`course_path`) over its stations."""
+        key = (float(lateral_accel_max_mps2), lateral_jerk_max_mps3, course)
+        la = self._lookahead.get(key)
+        if la is None:
+            ds = self.config.path.horizon_m / self.config.path.n_intervals
+            road = self.road
+            s = np.arange(0.0, road.length_m + ds, ds)
+            k = np.asarray(road.curvature(s), dtype=float)
+            if course and self.reference is not None:
+                cp = self.course_path()
+                on = (s >= cp.stations_m[0]) & (s <= cp.stations_m[-1])
+                k = np.where(on, np.interp(s, cp.stations_m, cp.curvature_1pm), k)
+            la = self._lookahead[key] = CourseLookahead.build(
+                s, k, np.asarray(road.speed_limit_mps(s), dtype=float),
+                lateral_accel_max_mps2=lateral_accel_max_mps2,
+                lateral_jerk_max_mps3=lateral_jerk_max_mps3,
+                decel_mps2=self.config.speed.decel_max_mps2,
+            )  # fmt: skip
+        return la
+
+    def _end_speed_max(self, request: PlanningRequest, path: PathResult, kind: PlanKind) -> float:
+        """Cap of the plan's last point from the course beyond the window (look-ahead)."""
+        if kind == PlanKind.STOP:
+            return math.inf
+        ay = request.lateral_accel_max_mps2
+        ay = self.config.speed.lateral_accel_max_mps2 if ay is None else ay
+        ay = min(ay, self.config.speed.friction_usage * float(np.min(self.road.friction(
+            path.stations_m))) * self.vehicle.gravity_mps2)  # fmt: skip
+        la = self.lookahead(ay, request.lateral_jerk_max_mps3, request.path_planning)
+        return la.end_speed_max_mps(float(path.stations_m[-1]))
 
     def _speed(self, request: PlanningRequest, path: PathResult, kind: PlanKind) -> SpeedResult:
         s = path.stations_m
@@ -397,6 +441,8 @@ class Planner:
             lateral_accel_max_mps2=request.lateral_accel_max_mps2,
             external_speed_mps=ext,
             start_accel_mps2=self._start_accel(request),
+            lateral_jerk_max_mps3=request.lateral_jerk_max_mps3 if request.path_planning else None,
+            end_speed_max_mps=self._end_speed_max(request, path, kind),
         )
 
 

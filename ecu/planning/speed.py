@@ -52,7 +52,7 @@ from ecu.calib.planning_config import SpeedConfig
 from ecu.planning.spline import second_derivative_bands, second_derivative_system, tridiagonal
 from ecu.solvers.qp import Blocks, Qp, QpStatus
 
-__all__ = ["SpeedPlanner", "SpeedResult", "speed_envelope"]
+__all__ = ["SpeedPlanner", "SpeedResult", "curvature_rate_cap_b", "speed_envelope"]
 
 Method = Literal["envelope_qp", "envelope", "socp_clarabel"]
 
@@ -132,6 +132,23 @@ def speed_envelope(
     feasible = b0 <= free[0] * (1.0 + 1e-9) + 1e-9
     env = _forward(min(b0, free[0]) if feasible else b0, free, lim)
     return np.asarray(free), np.asarray(env), feasible
+
+
+def curvature_rate_cap_b(
+    arc_length_m: np.ndarray, curvature_1pm: np.ndarray, lateral_jerk_max_mps3: float
+) -> np.ndarray:
+    """Cap on b = v^2 from ``v^3 |dkappa/ds| <= j`` at each point, ``dkappa/ds`` the larger
+    slope of the point's two intervals (inf where the curvature is constant)."""
+    ell = np.asarray(arc_length_m, dtype=float)
+    k = np.asarray(curvature_1pm, dtype=float)
+    slope = np.abs(np.diff(k) / np.diff(ell))
+    rate = np.empty(ell.size)
+    rate[0], rate[-1] = slope[0], slope[-1]
+    rate[1:-1] = np.maximum(slope[:-1], slope[1:])
+    with np.errstate(divide="ignore"):
+        return np.where(
+            rate > 0.0, (lateral_jerk_max_mps3 / np.maximum(rate, 1e-300)) ** (2.0 / 3.0), np.inf
+        )
 
 
 def _cost_weights(
@@ -272,12 +289,23 @@ class SpeedPlanner:
         speed_limit_mps: np.ndarray | float,
         speed_cap_mps: np.ndarray | float,
         lateral_accel_max_mps2: float | None,
+        lateral_jerk_max_mps3: float | None = None,
+        end_speed_max_mps: float = math.inf,
     ) -> tuple[np.ndarray, _Limits, np.ndarray]:
-        """Pointwise cap on b and the per-point friction radii."""
+        """Pointwise cap on b and the per-point friction radii.
+
+        Besides the speed limits and ``v^2 |kappa| <= a_y,max`` (eq. 22, corrected),
+        ``lateral_jerk_max_mps3`` caps the speed where the curvature changes: at steady state
+        along the path the lateral jerk is ``d(v^2 kappa)/dt = v^3 dkappa/ds`` (+ ``2 v a
+        kappa`` while the speed changes, which the comfort acceleration keeps small), so
+        ``v <= (j / |dkappa/ds|)^(1/3)`` (ISO 11270, :mod:`ecu.calib.limits`).
+        ``end_speed_max_mps`` caps the last point: the course beyond the window (the look-ahead
+        of :class:`ecu.planning.planner.Planner`), met by the backward pass in time."""
         cfg = self.config
         ell = np.asarray(arc_length_m, dtype=float)
         N = ell.size
-        k = np.abs(np.broadcast_to(np.asarray(curvature_1pm, dtype=float), (N,)))
+        k_signed = np.broadcast_to(np.asarray(curvature_1pm, dtype=float), (N,))
+        k = np.abs(k_signed)
         mu = np.broadcast_to(np.asarray(friction, dtype=float), (N,))
         vlim = np.broadcast_to(np.asarray(speed_limit_mps, dtype=float), (N,))
         vcap = np.broadcast_to(np.asarray(speed_cap_mps, dtype=float), (N,))
@@ -301,6 +329,13 @@ class SpeedPlanner:
         with np.errstate(divide="ignore"):
             b_curv = np.where(k > 0, a_lat / np.maximum(k, 1e-300), np.inf)
         cap_b = np.minimum(np.minimum(vlim, vcap) ** 2, b_curv)
+        if lateral_jerk_max_mps3 is not None:
+            if not lateral_jerk_max_mps3 > 0:
+                raise ValueError("lateral jerk limit must be > 0")
+            cap_b = np.minimum(cap_b, curvature_rate_cap_b(ell, k_signed, lateral_jerk_max_mps3))
+        if not end_speed_max_mps >= 0:
+            raise ValueError("end speed cap must be >= 0")
+        cap_b[-1] = min(cap_b[-1], end_speed_max_mps * end_speed_max_mps)
         lim = _Limits(
             h=h.tolist(),
             k=k.tolist(),
@@ -322,6 +357,8 @@ class SpeedPlanner:
         lateral_accel_max_mps2: float | None = None,
         external_speed_mps: np.ndarray | None = None,
         start_accel_mps2: float | None = None,
+        lateral_jerk_max_mps3: float | None = None,
+        end_speed_max_mps: float = math.inf,
     ) -> SpeedResult:
         """Plan speeds at the path points (cumulative path arc lengths ``arc_length_m``).
 
@@ -336,7 +373,14 @@ class SpeedPlanner:
         if ell.ndim != 1 or ell.size < 4:
             raise ValueError("speed planning needs at least 4 points")
         cap_b, lim, r = self.limits(
-            ell, curvature_1pm, friction, speed_limit_mps, speed_cap_mps, lateral_accel_max_mps2
+            ell,
+            curvature_1pm,
+            friction,
+            speed_limit_mps,
+            speed_cap_mps,
+            lateral_accel_max_mps2,
+            lateral_jerk_max_mps3,
+            end_speed_max_mps,
         )
         b0 = v0 * v0
         cap_b[0] = max(cap_b[0], b0)  # the host is where it is: only later points are capped

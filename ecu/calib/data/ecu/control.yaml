@@ -63,7 +63,12 @@ macadam_preview:
 osqp:
   eps_abs: 1.0e-4
   eps_rel: 1.0e-4
-  max_iter: 4000
+  # Iteration budget (issue #16; deterministic, as the ACC's below): with the MPC's bounds
+  # equal to the monitor's (ecu/calib/limits.py) the ISO 3888-1 course at 80 km/h, default
+  # calibration, took p50 10 / p99 300 / max 315 iterations per 8-cycle window (ADAS_Diag
+  # page 7; 2560 of 4000 when the monitor clipped). At the budget the iterate is rejected
+  # (accept_max_iter_residual below) and the monitor sends the shifted previous solution.
+  max_iter: 400
   rho: 0.1
   sigma: 1.0e-6
   alpha: 1.6

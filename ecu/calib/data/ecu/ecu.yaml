@@ -88,6 +88,10 @@ driving:
   desired_speed_mps: 25.0
   lateral_accel_max_mps2: 4.9    # scenario limit (paper: 0.5 g)
   planner_lateral_margin: 0.95    # the speed planner plans to 95 % of it
+  planner_lateral_jerk_margin: 0.8  # ... and the path's lateral jerk to 80 % of the monitor's
+                                    # ISO 11270 limit: 20 % is left to the MPC's corrections
+                                    # (at 0.98 the MPC tracked the ISO 3888-1 path at its jerk
+                                    # limit, 0.45 m behind the plan, and touched a cone)
   monitor_lateral_margin: 1.3     # monitor envelope >= 1.3 x the planner limit
 
 spoofed_frames_to_fault: 3
