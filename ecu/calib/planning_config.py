@@ -125,6 +125,12 @@ class SpeedConfig:
     stitch_max_speed_error_mps: float = field(
         metadata=rng(ge=0, doc="continue the previous plan's acceleration if closer")
     )
+    lateral_jerk_window_s: float = field(
+        metadata=rng(gt=0, le=5, doc="the path's curvature rate is taken over this time")
+    )
+    lateral_jerk_base_speed_mps: float = field(
+        metadata=rng(gt=0, le=30, doc="... at the host speed, at least this one")
+    )
     osqp: OsqpSettings
 
     def validate(self) -> None:

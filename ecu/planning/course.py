@@ -22,7 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ecu.planning.speed import curvature_rate_cap_b
+from ecu.calib.planning_config import SpeedConfig
+from ecu.planning.speed import curvature_rate_cap_b, jerk_base_m
 
 __all__ = ["CourseLookahead"]
 
@@ -44,10 +45,16 @@ class CourseLookahead:
         *,
         lateral_accel_max_mps2: float,
         lateral_jerk_max_mps3: float | None,
-        decel_mps2: float,
+        jerk_mask: np.ndarray,
+        speed_config: SpeedConfig,
     ) -> CourseLookahead:
         """From the course's curvature along station (increasing, the arc length of the
-        course taken as its station: the offsets are small against the radii)."""
+        course taken as its station: the offsets are small against the radii); the lateral
+        jerk where ``jerk_mask`` is set (on an optimised path: a road's own curvature steps
+        are smoothed by the path QP, whose path the window's speed plan checks), from the
+        curvature rate as :func:`ecu.planning.speed.curvature_rate_cap_b`; braking at the speed
+        plan's comfort deceleration."""
+        decel_mps2 = speed_config.decel_max_mps2
         s = np.asarray(station_m, dtype=float)
         k = np.asarray(curvature_1pm, dtype=float)
         if s.ndim != 1 or s.size < 2 or np.any(np.diff(s) <= 0) or k.shape != s.shape:
@@ -58,9 +65,11 @@ class CourseLookahead:
             cap_b = np.where(
                 np.abs(k) > 0, lateral_accel_max_mps2 / np.maximum(np.abs(k), 1e-300), np.inf
             )
-        if lateral_jerk_max_mps3 is not None:
-            cap_b = np.minimum(cap_b, curvature_rate_cap_b(s, k, lateral_jerk_max_mps3))
         cap_b = np.minimum(cap_b, np.asarray(speed_limit_mps, dtype=float) ** 2)
+        if lateral_jerk_max_mps3 is not None:
+            base = jerk_base_m(cap_b, speed_config)
+            cap_j = curvature_rate_cap_b(s, k, lateral_jerk_max_mps3, base)
+            cap_b = np.where(jerk_mask, np.minimum(cap_b, cap_j), cap_b)
         # B(s_i) = min_{j >= i} cap_b[j] + 2 d (s_j - s_i): a reversed running minimum
         w = cap_b + 2.0 * decel_mps2 * s
         env = np.minimum.accumulate(w[::-1])[::-1] - 2.0 * decel_mps2 * s

@@ -375,8 +375,9 @@ class Planner:
         self, lateral_accel_max_mps2: float, lateral_jerk_max_mps3: float | None, course: bool
     ) -> CourseLookahead:
         """The course's backward speed envelope over the whole map (:mod:`ecu.planning.course`)
-        for these limits, cached: the road centreline's curvature and, with ``course``, the
-        optimised path of the map's reference course (:meth:`course_path`) over its stations."""
+        for these limits, cached: the road centreline's curvature (lateral acceleration only:
+        the path QP smooths its steps) and, with ``course``, the optimised path of the map's
+        reference course (:meth:`course_path`) over its stations (lateral jerk too)."""
         key = (float(lateral_accel_max_mps2), lateral_jerk_max_mps3, course)
         la = self._lookahead.get(key)
         if la is None:
@@ -384,6 +385,7 @@ class Planner:
             road = self.road
             s = np.arange(0.0, road.length_m + ds, ds)
             k = np.asarray(road.curvature(s), dtype=float)
+            on = np.zeros(s.shape, dtype=bool)
             if course and self.reference is not None:
                 cp = self.course_path()
                 on = (s >= cp.stations_m[0]) & (s <= cp.stations_m[-1])
@@ -392,7 +394,7 @@ class Planner:
                 s, k, np.asarray(road.speed_limit_mps(s), dtype=float),
                 lateral_accel_max_mps2=lateral_accel_max_mps2,
                 lateral_jerk_max_mps3=lateral_jerk_max_mps3,
-                decel_mps2=self.config.speed.decel_max_mps2,
+                jerk_mask=on, speed_config=self.config.speed,
             )  # fmt: skip
         return la
 

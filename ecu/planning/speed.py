@@ -52,7 +52,13 @@ from ecu.calib.planning_config import SpeedConfig
 from ecu.planning.spline import second_derivative_bands, second_derivative_system, tridiagonal
 from ecu.solvers.qp import Blocks, Qp, QpStatus
 
-__all__ = ["SpeedPlanner", "SpeedResult", "curvature_rate_cap_b", "speed_envelope"]
+__all__ = [
+    "SpeedPlanner",
+    "SpeedResult",
+    "curvature_rate_cap_b",
+    "jerk_base_m",
+    "speed_envelope",
+]
 
 Method = Literal["envelope_qp", "envelope", "socp_clarabel"]
 
@@ -135,20 +141,34 @@ def speed_envelope(
 
 
 def curvature_rate_cap_b(
-    arc_length_m: np.ndarray, curvature_1pm: np.ndarray, lateral_jerk_max_mps3: float
+    arc_length_m: np.ndarray,
+    curvature_1pm: np.ndarray,
+    lateral_jerk_max_mps3: float,
+    base_m: np.ndarray | float,
 ) -> np.ndarray:
-    """Cap on b = v^2 from ``v^3 |dkappa/ds| <= j`` at each point, ``dkappa/ds`` the larger
-    slope of the point's two intervals (inf where the curvature is constant)."""
+    """Cap on b = v^2 from ``v^3 |dkappa/ds| <= j`` at each point (inf where the curvature
+    is constant). ``dkappa/ds`` is the change of the curvature over ``base_m`` centred on the
+    point (shortened at the ends), the way UN R79 (Annex 8) measures lateral jerk: the change
+    of the lateral acceleration over 1 s (``base_m``, per point or one for all: the distance
+    driven in that time)."""
     ell = np.asarray(arc_length_m, dtype=float)
     k = np.asarray(curvature_1pm, dtype=float)
-    slope = np.abs(np.diff(k) / np.diff(ell))
-    rate = np.empty(ell.size)
-    rate[0], rate[-1] = slope[0], slope[-1]
-    rate[1:-1] = np.maximum(slope[:-1], slope[1:])
+    half = 0.5 * np.maximum(np.asarray(base_m, dtype=float), 1e-6)
+    lo = np.maximum(ell - half, ell[0])
+    hi = np.minimum(ell + half, ell[-1])
+    rate = np.abs(np.interp(hi, ell, k) - np.interp(lo, ell, k)) / np.maximum(hi - lo, 1e-9)
     with np.errstate(divide="ignore"):
         return np.where(
             rate > 0.0, (lateral_jerk_max_mps3 / np.maximum(rate, 1e-300)) ** (2.0 / 3.0), np.inf
         )
+
+
+def jerk_base_m(cap_b: np.ndarray, config: SpeedConfig) -> np.ndarray:
+    """The distance driven in ``lateral_jerk_window_s`` at each point's speed cap (``cap_b``,
+    b = v^2, without the jerk cap: the fastest the point may be passed), at least at
+    ``lateral_jerk_base_speed_mps``: the base of :func:`curvature_rate_cap_b`."""
+    v = np.sqrt(np.minimum(np.asarray(cap_b, dtype=float), 1e4))  # inf cap: 100 m/s
+    return config.lateral_jerk_window_s * np.maximum(v, config.lateral_jerk_base_speed_mps)
 
 
 def _cost_weights(
@@ -298,7 +318,9 @@ class SpeedPlanner:
         ``lateral_jerk_max_mps3`` caps the speed where the curvature changes: at steady state
         along the path the lateral jerk is ``d(v^2 kappa)/dt = v^3 dkappa/ds`` (+ ``2 v a
         kappa`` while the speed changes, which the comfort acceleration keeps small), so
-        ``v <= (j / |dkappa/ds|)^(1/3)`` (ISO 11270, :mod:`ecu.calib.limits`).
+        ``v <= (j / |dkappa/ds|)^(1/3)`` (ISO 11270, :mod:`ecu.calib.limits`), the curvature
+        rate taken over the distance of ``lateral_jerk_window_s`` at the point's other caps
+        (:func:`jerk_base_m`, :func:`curvature_rate_cap_b`).
         ``end_speed_max_mps`` caps the last point: the course beyond the window (the look-ahead
         of :class:`ecu.planning.planner.Planner`), met by the backward pass in time."""
         cfg = self.config
@@ -332,7 +354,10 @@ class SpeedPlanner:
         if lateral_jerk_max_mps3 is not None:
             if not lateral_jerk_max_mps3 > 0:
                 raise ValueError("lateral jerk limit must be > 0")
-            cap_b = np.minimum(cap_b, curvature_rate_cap_b(ell, k_signed, lateral_jerk_max_mps3))
+            base = jerk_base_m(cap_b, cfg)
+            cap_b = np.minimum(
+                cap_b, curvature_rate_cap_b(ell, k_signed, lateral_jerk_max_mps3, base)
+            )
         if not end_speed_max_mps >= 0:
             raise ValueError("end speed cap must be >= 0")
         cap_b[-1] = min(cap_b[-1], end_speed_max_mps * end_speed_max_mps)

@@ -76,6 +76,11 @@ planning:
       jerk: 20.0                 # integral jerk^2 dt
     obstacle_standoff_m: 8.0     # stop this far before a blocking obstacle (fallback path)
     stitch_max_speed_error_mps: 1.0   # first interval continues the previous plan's accel
+    # lateral jerk of the path (issue #16, v^3 |dkappa/ds| <= the run's planned jerk): the
+    # curvature rate over the distance driven in 1 s, as UN R79 Annex 8 measures jerk (the
+    # change of a_y over 1 s; hil_tests' jerk_lat_max_mps3 too), at the host speed (>= 5 m/s)
+    lateral_jerk_window_s: 1.0
+    lateral_jerk_base_speed_mps: 5.0
     osqp:
       eps_abs: 1.0e-4            # b = v^2 in m^2/s^2: ~0.001 m/s
       eps_rel: 1.0e-4
