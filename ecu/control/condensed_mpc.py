@@ -96,22 +96,30 @@ class InputLimits:
 
 
 def feasible_limits(limits: InputLimits, input_prev: np.ndarray) -> InputLimits:
-    """The same limits with each step's box widened just enough that a sequence from
-    ``input_prev`` can meet every bound (forward reachability, step by step): a previous
-    input outside the box (the speed rose and the lateral envelope narrowed) is brought back
-    at the largest allowed increment, as the output monitor does, instead of an infeasible QP.
-    (Plain floats: ~50 x faster than numpy on 2-vectors.)"""
+    """The same constraints made feasible from ``input_prev`` and tight (plain floats: ~50 x
+    faster than numpy on 2-vectors).
+
+    Forward, each step's box is widened just enough that a sequence from ``input_prev`` can
+    meet every bound: a previous input outside the box (the speed rose and the lateral
+    envelope narrowed) is brought back at the largest allowed increment, as the output monitor
+    does, instead of an infeasible QP. Backward, each box is then narrowed to the inputs from
+    which the later boxes can still be reached (the same feasible set), so that the step-by-step
+    :func:`project` always finds a point."""
     lo, hi = limits.lo.tolist(), limits.hi.tolist()
     dlo, dhi = limits.dlo.tolist(), limits.dhi.tolist()
     prev = np.asarray(input_prev, dtype=float).tolist()
+    n = len(lo)
     for i in range(len(prev)):
         r_lo = r_hi = prev[i]
-        for j in range(len(lo)):
+        for j in range(n):
             r_lo += dlo[j][i]
             r_hi += dhi[j][i]
             lj = lo[j][i] = min(lo[j][i], r_hi)
             hj = hi[j][i] = max(hi[j][i], r_lo)
             r_lo, r_hi = max(lj, r_lo), min(hj, r_hi)
+        for j in range(n - 2, -1, -1):
+            lo[j][i] = max(lo[j][i], lo[j + 1][i] - dhi[j + 1][i])
+            hi[j][i] = min(hi[j][i], hi[j + 1][i] - dlo[j + 1][i])
     return InputLimits(np.array(lo), np.array(hi), limits.dlo, limits.dhi)
 
 
@@ -128,8 +136,8 @@ def project(u: np.ndarray, limits: InputLimits, input_prev: np.ndarray) -> np.nd
         for j in range(len(out)):
             a, b = prev + dlo[j][i], prev + dhi[j][i]
             w_lo, w_hi = max(lo[j][i], a), min(hi[j][i], b)
-            if w_lo > w_hi:  # only for limits not made feasible: the increment bound wins
-                w_lo, w_hi = (a, a) if lo[j][i] < a else (b, b)
+            if w_lo > w_hi:  # a box out of reach (or rounding): the increment bound wins
+                w_lo = w_hi = min(max(0.5 * (w_lo + w_hi), a), b)
             prev = out[j][i] = min(max(out[j][i], w_lo), w_hi)
     return np.array(out)
 
