@@ -234,9 +234,8 @@ def test_speed_plan_keeps_the_lateral_limits(road, v0, end_cap):
 
 def test_speed_plan_slows_for_a_curvature_rate():
     """The jerk cap can bind: a curvature step 0 -> 0.01 1/m (a straight into an R = 100 m
-    arc) is a change of a_y = v^2 kappa within 1 s, so v^3 (kappa / (1 s v)) <= j allows
-    sqrt(j / kappa) = 20 m/s (at the 1 s base of the 21.6 m/s curvature speed: 20.5 m/s),
-    below the curvature speed sqrt(a_y / kappa) = 21.6 m/s."""
+    arc) over the base of T = ``lateral_jerk_window_s`` at the 21.6 m/s curvature speed
+    (sqrt(a_y / kappa)) allows v^3 kappa / (T 21.6 m/s) <= j, below the curvature speed."""
     ell = np.linspace(0.0, 150.0, 101)
     k = np.where(ell >= 75.0, 0.01, 0.0)
     sp = SpeedPlanner(PLANNING.speed, VEHICLE.gravity_mps2)

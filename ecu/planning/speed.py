@@ -148,9 +148,9 @@ def curvature_rate_cap_b(
 ) -> np.ndarray:
     """Cap on b = v^2 from ``v^3 |dkappa/ds| <= j`` at each point (inf where the curvature
     is constant). ``dkappa/ds`` is the change of the curvature over ``base_m`` centred on the
-    point (shortened at the ends), the way UN R79 (Annex 8) measures lateral jerk: the change
-    of the lateral acceleration over 1 s (``base_m``, per point or one for all: the distance
-    driven in that time)."""
+    point (shortened at the ends; per point or one for all): the distance driven in
+    ``lateral_jerk_window_s`` (planning.yaml), short, as the MPC and the monitor bound the
+    jerk per control cycle."""
     ell = np.asarray(arc_length_m, dtype=float)
     k = np.asarray(curvature_1pm, dtype=float)
     half = 0.5 * np.maximum(np.asarray(base_m, dtype=float), 1e-6)

@@ -76,10 +76,13 @@ planning:
       jerk: 20.0                 # integral jerk^2 dt
     obstacle_standoff_m: 8.0     # stop this far before a blocking obstacle (fallback path)
     stitch_max_speed_error_mps: 1.0   # first interval continues the previous plan's accel
-    # lateral jerk of the path (issue #16, v^3 |dkappa/ds| <= the run's planned jerk): the
-    # curvature rate over the distance driven in 1 s, as UN R79 Annex 8 measures jerk (the
-    # change of a_y over 1 s; hil_tests' jerk_lat_max_mps3 too), at the host speed (>= 5 m/s)
-    lateral_jerk_window_s: 1.0
+    # lateral jerk of the path (issue #16, v^3 |dkappa/ds| <= the run's planned jerk): the MPC
+    # and the monitor bound the jerk per 20 ms cycle, so the path's curvature rate is taken
+    # over a short base, the distance driven in 0.25 s at the point's speed cap (>= 5 m/s):
+    # long enough to see through the 1.5 m grid's ripple, short enough not to average a
+    # course's transitions away (ISO 3888-1: 1 s let the plan enter at 20.5 m/s and leave the
+    # road at 80-100 km/h; 0.25 s: 16.1 m/s, as the per-interval slope)
+    lateral_jerk_window_s: 0.25
     lateral_jerk_base_speed_mps: 5.0
     osqp:
       eps_abs: 1.0e-4            # b = v^2 in m^2/s^2: ~0.001 m/s
