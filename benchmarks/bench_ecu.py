@@ -62,6 +62,8 @@ class _TimedApp(EcuApp):
         self.stage_times_s: dict[str, list[float]] = {k: [] for k in CYCLE_STAGES}
         self.decode_times_s: list[float] = []
         self.qp_solve_times_s: list[float] = []
+        self.mpc_iterations: list[int] = []
+        """OSQP iterations of each engaged cycle's MPC solve (issue #16: its budget)."""
         self._decode_s = 0.0
         handle = self.rx.handle
         timer = self.timer
@@ -83,6 +85,9 @@ class _TimedApp(EcuApp):
         self.decode_times_s.append(self._decode_s)  # frames decoded since the last cycle
         self._decode_s = 0.0
         self.qp_solve_times_s.append(self.stats.qp_solve_s)
+        out = self.core.last_out
+        if self.core.engaged and out is not None:
+            self.mpc_iterations.append(out.qp_iterations)
 
 
 def scenario_ecu_args(name: str) -> list[str]:
@@ -139,6 +144,7 @@ def run_detailed(log: Path, meta: dict, max_seconds: float | None = None) -> dic
         "stages": {k: v[1:] for k, v in app.stage_times_s.items()},
         "rx_decode": app.decode_times_s[1:],
         "qp_solve": app.qp_solve_times_s[1:],
+        "mpc_iterations": app.mpc_iterations[1:],
         "plan": list(app.planner.stats.compute_times_s),
         "deadline_misses": app.stats.deadline_misses,
         "fallback_cycles": app.core.stats.fallback_cycles,
@@ -193,6 +199,17 @@ def main(argv: list[str] | None = None) -> int:
     }
     result["cycle_with_rx_decode_ms"] = summary(ms / 1e3 + rx_decode, 1e3)
     result["mpc_qp_solve_ms"] = summary(np.concatenate([d["qp_solve"] for d in details]), 1e3)
+    its = np.concatenate([np.asarray(d["mpc_iterations"], dtype=float) for d in details])
+    result["mpc_iterations"] = (
+        {
+            "p50": median(its),
+            "p99": percentile(its, 99),
+            "max": float(its.max()),
+            "n": int(its.size),
+        }
+        if its.size
+        else None
+    )
     plans = np.concatenate([d["plan"] for d in details])
     result["planner_compute_ms"] = summary(plans, 1e3) if plans.size else None
     result["fallback_cycles"] = int(sum(d["fallback_cycles"] for d in details))

@@ -225,6 +225,10 @@ def test_speed_plan_keeps_the_lateral_limits(road, v0, end_cap):
     cap_pre = np.where(np.abs(k) > 0, AY_PLAN / np.maximum(np.abs(k), 1e-300), np.inf)
     cap_pre = np.minimum(cap_pre, 40.0**2)
     cap_j = curvature_rate_cap_b(ell, k, jerk, jerk_base_m(cap_pre, cfg))
+    # where comfort braking from v0 cannot meet it, the cap is that braking line (flagged)
+    line = v0 * v0 - 2.0 * cfg.decel_max_mps2 * (ell - ell[0])
+    assert res.lateral_jerk_relaxed == bool(np.any(cap_j[1:] < line[1:]))
+    cap_j = np.maximum(cap_j, line)
     assert np.all(b[later] <= cap_j[later] * (1 + tol) + tol)
     assert v[-1] <= end_cap * (1 + tol) + tol or v0 > end_cap
     a = np.diff(b) / (2.0 * np.diff(ell))

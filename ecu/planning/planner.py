@@ -365,7 +365,7 @@ class Planner:
             speed_fallback=speed.fallback,
             target_lane=target_lane,
             lead_gap_m=request.lead_gap_m,
-            course_infeasible=speed.infeasible_start,
+            course_infeasible=speed.infeasible_start or speed.lateral_jerk_relaxed,
         )
         self._previous = plan
         self._previous_path_fallback = path.fallback

@@ -78,6 +78,10 @@ class SpeedResult:
     method: str
     iterations: int = 0
     solve_time_s: float = 0.0
+    lateral_jerk_relaxed: bool = False
+    """The path's curvature rate asked for more than comfort braking from the start speed:
+    the jerk cap was raised to the comfort-braking line there (the MPC, bounded by the same
+    jerk limit, lags the path instead; the planner reports the course infeasible)."""
 
 
 @dataclass(frozen=True)
@@ -300,6 +304,8 @@ class SpeedPlanner:
         self.method = method
         self._qps: dict[int, _SpeedQp] = {}
         self._settings = config.osqp
+        self.lateral_jerk_relaxed = False
+        """Whether the last :meth:`limits` raised the jerk cap (see there)."""
 
     def limits(
         self,
@@ -311,6 +317,7 @@ class SpeedPlanner:
         lateral_accel_max_mps2: float | None,
         lateral_jerk_max_mps3: float | None = None,
         end_speed_max_mps: float = math.inf,
+        start_speed_mps: float | None = None,
     ) -> tuple[np.ndarray, _Limits, np.ndarray]:
         """Pointwise cap on b and the per-point friction radii.
 
@@ -321,6 +328,9 @@ class SpeedPlanner:
         ``v <= (j / |dkappa/ds|)^(1/3)`` (ISO 11270, :mod:`ecu.calib.limits`), the curvature
         rate taken over the distance of ``lateral_jerk_window_s`` at the point's other caps
         (:func:`jerk_base_m`, :func:`curvature_rate_cap_b`).
+        With ``start_speed_mps``, the jerk cap never asks for more than comfort braking from
+        it (raised to ``v0^2 - 2 d_comfort l`` where it is below: an abort or a replan on a
+        sharp path is not an emergency stop; :attr:`SpeedResult.lateral_jerk_relaxed`).
         ``end_speed_max_mps`` caps the last point: the course beyond the window (the look-ahead
         of :class:`ecu.planning.planner.Planner`), met by the backward pass in time."""
         cfg = self.config
@@ -355,9 +365,13 @@ class SpeedPlanner:
             if not lateral_jerk_max_mps3 > 0:
                 raise ValueError("lateral jerk limit must be > 0")
             base = jerk_base_m(cap_b, cfg)
-            cap_b = np.minimum(
-                cap_b, curvature_rate_cap_b(ell, k_signed, lateral_jerk_max_mps3, base)
-            )
+            cap_j = curvature_rate_cap_b(ell, k_signed, lateral_jerk_max_mps3, base)
+            self.lateral_jerk_relaxed = False
+            if start_speed_mps is not None:
+                line = start_speed_mps**2 - 2.0 * cfg.decel_max_mps2 * (ell - ell[0])
+                self.lateral_jerk_relaxed = bool(np.any(cap_j[1:] < line[1:]))
+                cap_j = np.maximum(cap_j, line)
+            cap_b = np.minimum(cap_b, cap_j)
         if not end_speed_max_mps >= 0:
             raise ValueError("end speed cap must be >= 0")
         cap_b[-1] = min(cap_b[-1], end_speed_max_mps * end_speed_max_mps)
@@ -406,7 +420,9 @@ class SpeedPlanner:
             lateral_accel_max_mps2,
             lateral_jerk_max_mps3,
             end_speed_max_mps,
+            v0,
         )
+        jerk_relaxed = self.lateral_jerk_relaxed if lateral_jerk_max_mps3 is not None else False
         b0 = v0 * v0
         cap_b[0] = max(cap_b[0], b0)  # the host is where it is: only later points are capped
         cap_v = np.sqrt(cap_b)
@@ -419,7 +435,8 @@ class SpeedPlanner:
             free, env, feasible = speed_envelope(b0, cap_b, lim)
             over = True
             if not feasible:
-                return self._fallback(b0, free, lim, env, cap_v)
+                fb = self._fallback(b0, free, lim, env, cap_v)
+                return replace(fb, lateral_jerk_relaxed=jerk_relaxed)
         env_v = np.sqrt(np.maximum(env, 0.0))
         if external_speed_mps is not None:
             ext = np.broadcast_to(np.asarray(external_speed_mps, dtype=float), ell.shape)
@@ -440,7 +457,8 @@ class SpeedPlanner:
             res = self._socp(b0, ell, cap_b, lim, env_v, cap_v)
         else:
             res = self._qp(b0, ell, env, lim, env_v, cap_v, start_accel_mps2)
-        return replace(res, infeasible_start=over) if over else res
+        res = replace(res, infeasible_start=over) if over else res
+        return replace(res, lateral_jerk_relaxed=True) if jerk_relaxed else res
 
     # ---- variants ------------------------------------------------------------------------
     def _accel_bounds(self, env: np.ndarray, lim: _Limits) -> tuple[np.ndarray, np.ndarray]:
