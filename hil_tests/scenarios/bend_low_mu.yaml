@@ -20,5 +20,4 @@ checks:
   known_failures:
     lane_deviation_max_m: {cause: "the plans drift to the outside of the lane in the wet arc: 0.80 m off the lane centre", issue: 19}
     plan_tracking_error_max_m: {cause: "the controller lags the plan in the wet arc", issue: 19}
-    monitor_interventions: {cause: "the monitor clips the MPC's commands (6 cycles): the layers disagree on the limits", issue: 16}
     planner_failures: {cause: "speed plans infeasible in the arc (37 failures); the fallback brakes regardless of the lateral acceleration used", issue: 19}

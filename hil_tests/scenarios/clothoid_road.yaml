@@ -20,5 +20,4 @@ checks:
   known_failures:
     lane_deviation_max_m: {cause: "the plans drift to the outside in the arcs (each plan starts at the host): 0.84 m off the lane centre", issue: 19}
     plan_tracking_error_max_m: {cause: "the controller lags the plan in the arcs", issue: 19}
-    monitor_interventions: {cause: "the monitor clips the MPC's commands (56 cycles): the layers disagree on the limits", issue: 16}
     planner_failures: {cause: "speed plans infeasible in the arcs (8 failures, brake spikes)", issue: 19}

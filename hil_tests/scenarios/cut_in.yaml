@@ -33,4 +33,3 @@ checks:
   known_failures:
     "jerk_long_max_mps3[tactical=FOLLOW, speed_mps=20..100]": {cause: "the ACC's braking onset after the cut-in: 2.9 m/s^3 over 1 s, above ISO 15622's 2.5 (its jerk bound is not the standard's)", issue: 16}
     plan_tracking_error_max_m: {cause: "0.21 m off the plan made 1 s earlier while the ACC brakes for the cut-in (not yet analysed)", issue: 19}
-    monitor_interventions: {cause: "the monitor clips commands in 3 cycles: the layers disagree on the limits", issue: 16}

@@ -30,4 +30,3 @@ checks:
   known_failures:
     lane_deviation_max_m: {cause: "0.33 m off the lane centre after the return (hand-over before the lane centre)", issue: 19}
     plan_tracking_error_max_m: {cause: "the abort's return: 0.72 m off the plan made 1 s earlier (the plan changed, the controller lags)", issue: 19}
-    monitor_interventions: {cause: "the monitor clips the MPC's steering in the abort (117 cycles): the layers disagree on the limits", issue: 16}

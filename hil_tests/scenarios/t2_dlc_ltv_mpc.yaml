@@ -21,4 +21,3 @@ checks:
   monitor_interventions: {max: 0}  # DESIGN sec. 9, issue #16: the monitor never clips
   known_failures:
     cone_gates_hit: {cause: "tracking the raw profile's corners without planning: one gate hit by 0.10 m (paper: the largest errors after the linear MPC)", issue: 19}
-    monitor_interventions: {cause: "the monitor clips the MPC's steering in 42 cycles: the layers disagree on the limits", issue: 16}

@@ -31,7 +31,3 @@ checks:
     ax_min_mps2: {cause: "speed plans infeasible for 0.2-0.3 s at bend entry: the host brakes at the emergency rate", issue: 16}
     ax_max_mps2: {cause: "the plan accelerates at its 1.5 m/s^2 comfort limit and the plant's upshift adds a peak on top", issue: 16}
     lane_deviation_max_m: {cause: "the path QP's out-in-out line uses the lane (-0.66 m at the bend entry, +0.40 m at the apex), then the S-bend at the exit (-0.76 / +0.76 m, counter-steer): the controller lags the plan and each plan restarts at the host", issue: 19}
-    plan_tracking_error_max_m: {cause: "the same S-bend against the plan made 1 s earlier", issue: 19}
-    jerk_lat_max_mps3: {cause: "the MPC unwinds the steering at the bend exit faster than the lateral-jerk limit it does not know", issue: 16}
-    monitor_interventions: {cause: "the monitor clips the MPC's steering to the 5 m/s^3 lateral-jerk envelope (119 cycles)", issue: 16}
-    planner_failures: {cause: "one infeasible speed plan at bend entry", issue: 19}

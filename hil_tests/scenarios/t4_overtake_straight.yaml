@@ -43,4 +43,3 @@ checks:
     ax_max_mps2: {cause: "the plans accelerate at their 1.5 m/s^2 comfort limit and the plant's upshifts add a peak", issue: 16}
     lane_deviation_max_m: {cause: "the lane change hands over to LANE_KEEP_PASS 0.33 m short of the target lane's centre", issue: 19}
     plan_tracking_error_max_m: {cause: "the controller lags the plan in the lane change and the return", issue: 19}
-    monitor_interventions: {cause: "the monitor clips the MPC's steering to the lateral-jerk envelope in the return (39 cycles)", issue: 16}

@@ -43,4 +43,3 @@ checks:
     lane_deviation_max_m: {cause: "while passing, the host drifts 0.435 m towards the overtaken car's lane", issue: 19}
     plan_tracking_error_max_m: {cause: "the controller lags the plan on the curve", issue: 19}
     min_clearance_m: {cause: "the same drift: 1.44 m to the overtaken car side by side", issue: 19}
-    monitor_interventions: {cause: "the monitor clips the MPC's steering command (1 cycle): the layers disagree on the limits", issue: 16}
