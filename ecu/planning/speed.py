@@ -52,7 +52,13 @@ from ecu.calib.planning_config import SpeedConfig
 from ecu.planning.spline import second_derivative_bands, second_derivative_system, tridiagonal
 from ecu.solvers.qp import Blocks, Qp, QpStatus
 
-__all__ = ["SpeedPlanner", "SpeedResult", "speed_envelope"]
+__all__ = [
+    "SpeedPlanner",
+    "SpeedResult",
+    "curvature_rate_cap_b",
+    "jerk_base_m",
+    "speed_envelope",
+]
 
 Method = Literal["envelope_qp", "envelope", "socp_clarabel"]
 
@@ -72,6 +78,10 @@ class SpeedResult:
     method: str
     iterations: int = 0
     solve_time_s: float = 0.0
+    lateral_jerk_relaxed: bool = False
+    """The path's curvature rate asked for more than comfort braking from the start speed:
+    the jerk cap was raised to the comfort-braking line there (the MPC, bounded by the same
+    jerk limit, lags the path instead; the planner reports the course infeasible)."""
 
 
 @dataclass(frozen=True)
@@ -132,6 +142,37 @@ def speed_envelope(
     feasible = b0 <= free[0] * (1.0 + 1e-9) + 1e-9
     env = _forward(min(b0, free[0]) if feasible else b0, free, lim)
     return np.asarray(free), np.asarray(env), feasible
+
+
+def curvature_rate_cap_b(
+    arc_length_m: np.ndarray,
+    curvature_1pm: np.ndarray,
+    lateral_jerk_max_mps3: float,
+    base_m: np.ndarray | float,
+) -> np.ndarray:
+    """Cap on b = v^2 from ``v^3 |dkappa/ds| <= j`` at each point (inf where the curvature
+    is constant). ``dkappa/ds`` is the change of the curvature over ``base_m`` centred on the
+    point (shortened at the ends; per point or one for all): the distance driven in
+    ``lateral_jerk_window_s`` (planning.yaml), short, as the MPC and the monitor bound the
+    jerk per control cycle."""
+    ell = np.asarray(arc_length_m, dtype=float)
+    k = np.asarray(curvature_1pm, dtype=float)
+    half = 0.5 * np.maximum(np.asarray(base_m, dtype=float), 1e-6)
+    lo = np.maximum(ell - half, ell[0])
+    hi = np.minimum(ell + half, ell[-1])
+    rate = np.abs(np.interp(hi, ell, k) - np.interp(lo, ell, k)) / np.maximum(hi - lo, 1e-9)
+    with np.errstate(divide="ignore"):
+        return np.where(
+            rate > 0.0, (lateral_jerk_max_mps3 / np.maximum(rate, 1e-300)) ** (2.0 / 3.0), np.inf
+        )
+
+
+def jerk_base_m(cap_b: np.ndarray, config: SpeedConfig) -> np.ndarray:
+    """The distance driven in ``lateral_jerk_window_s`` at each point's speed cap (``cap_b``,
+    b = v^2, without the jerk cap: the fastest the point may be passed), at least at
+    ``lateral_jerk_base_speed_mps``: the base of :func:`curvature_rate_cap_b`."""
+    v = np.sqrt(np.minimum(np.asarray(cap_b, dtype=float), 1e4))  # inf cap: 100 m/s
+    return config.lateral_jerk_window_s * np.maximum(v, config.lateral_jerk_base_speed_mps)
 
 
 def _cost_weights(
@@ -263,6 +304,8 @@ class SpeedPlanner:
         self.method = method
         self._qps: dict[int, _SpeedQp] = {}
         self._settings = config.osqp
+        self.lateral_jerk_relaxed = False
+        """Whether the last :meth:`limits` raised the jerk cap (see there)."""
 
     def limits(
         self,
@@ -272,12 +315,29 @@ class SpeedPlanner:
         speed_limit_mps: np.ndarray | float,
         speed_cap_mps: np.ndarray | float,
         lateral_accel_max_mps2: float | None,
+        lateral_jerk_max_mps3: float | None = None,
+        end_speed_max_mps: float = math.inf,
+        start_speed_mps: float | None = None,
     ) -> tuple[np.ndarray, _Limits, np.ndarray]:
-        """Pointwise cap on b and the per-point friction radii."""
+        """Pointwise cap on b and the per-point friction radii.
+
+        Besides the speed limits and ``v^2 |kappa| <= a_y,max`` (eq. 22, corrected),
+        ``lateral_jerk_max_mps3`` caps the speed where the curvature changes: at steady state
+        along the path the lateral jerk is ``d(v^2 kappa)/dt = v^3 dkappa/ds`` (+ ``2 v a
+        kappa`` while the speed changes, which the comfort acceleration keeps small), so
+        ``v <= (j / |dkappa/ds|)^(1/3)`` (ISO 11270, :mod:`ecu.calib.limits`), the curvature
+        rate taken over the distance of ``lateral_jerk_window_s`` at the point's other caps
+        (:func:`jerk_base_m`, :func:`curvature_rate_cap_b`).
+        With ``start_speed_mps``, the jerk cap never asks for more than comfort braking from
+        it (raised to ``v0^2 - 2 d_comfort l`` where it is below: an abort or a replan on a
+        sharp path is not an emergency stop; :attr:`SpeedResult.lateral_jerk_relaxed`).
+        ``end_speed_max_mps`` caps the last point: the course beyond the window (the look-ahead
+        of :class:`ecu.planning.planner.Planner`), met by the backward pass in time."""
         cfg = self.config
         ell = np.asarray(arc_length_m, dtype=float)
         N = ell.size
-        k = np.abs(np.broadcast_to(np.asarray(curvature_1pm, dtype=float), (N,)))
+        k_signed = np.broadcast_to(np.asarray(curvature_1pm, dtype=float), (N,))
+        k = np.abs(k_signed)
         mu = np.broadcast_to(np.asarray(friction, dtype=float), (N,))
         vlim = np.broadcast_to(np.asarray(speed_limit_mps, dtype=float), (N,))
         vcap = np.broadcast_to(np.asarray(speed_cap_mps, dtype=float), (N,))
@@ -301,6 +361,20 @@ class SpeedPlanner:
         with np.errstate(divide="ignore"):
             b_curv = np.where(k > 0, a_lat / np.maximum(k, 1e-300), np.inf)
         cap_b = np.minimum(np.minimum(vlim, vcap) ** 2, b_curv)
+        if lateral_jerk_max_mps3 is not None:
+            if not lateral_jerk_max_mps3 > 0:
+                raise ValueError("lateral jerk limit must be > 0")
+            base = jerk_base_m(cap_b, cfg)
+            cap_j = curvature_rate_cap_b(ell, k_signed, lateral_jerk_max_mps3, base)
+            self.lateral_jerk_relaxed = False
+            if start_speed_mps is not None:
+                line = start_speed_mps**2 - 2.0 * cfg.decel_max_mps2 * (ell - ell[0])
+                self.lateral_jerk_relaxed = bool(np.any(cap_j[1:] < line[1:]))
+                cap_j = np.maximum(cap_j, line)
+            cap_b = np.minimum(cap_b, cap_j)
+        if not end_speed_max_mps >= 0:
+            raise ValueError("end speed cap must be >= 0")
+        cap_b[-1] = min(cap_b[-1], end_speed_max_mps * end_speed_max_mps)
         lim = _Limits(
             h=h.tolist(),
             k=k.tolist(),
@@ -322,6 +396,8 @@ class SpeedPlanner:
         lateral_accel_max_mps2: float | None = None,
         external_speed_mps: np.ndarray | None = None,
         start_accel_mps2: float | None = None,
+        lateral_jerk_max_mps3: float | None = None,
+        end_speed_max_mps: float = math.inf,
     ) -> SpeedResult:
         """Plan speeds at the path points (cumulative path arc lengths ``arc_length_m``).
 
@@ -336,8 +412,17 @@ class SpeedPlanner:
         if ell.ndim != 1 or ell.size < 4:
             raise ValueError("speed planning needs at least 4 points")
         cap_b, lim, r = self.limits(
-            ell, curvature_1pm, friction, speed_limit_mps, speed_cap_mps, lateral_accel_max_mps2
+            ell,
+            curvature_1pm,
+            friction,
+            speed_limit_mps,
+            speed_cap_mps,
+            lateral_accel_max_mps2,
+            lateral_jerk_max_mps3,
+            end_speed_max_mps,
+            v0,
         )
+        jerk_relaxed = self.lateral_jerk_relaxed if lateral_jerk_max_mps3 is not None else False
         b0 = v0 * v0
         cap_b[0] = max(cap_b[0], b0)  # the host is where it is: only later points are capped
         cap_v = np.sqrt(cap_b)
@@ -350,7 +435,8 @@ class SpeedPlanner:
             free, env, feasible = speed_envelope(b0, cap_b, lim)
             over = True
             if not feasible:
-                return self._fallback(b0, free, lim, env, cap_v)
+                fb = self._fallback(b0, free, lim, env, cap_v)
+                return replace(fb, lateral_jerk_relaxed=jerk_relaxed)
         env_v = np.sqrt(np.maximum(env, 0.0))
         if external_speed_mps is not None:
             ext = np.broadcast_to(np.asarray(external_speed_mps, dtype=float), ell.shape)
@@ -371,7 +457,8 @@ class SpeedPlanner:
             res = self._socp(b0, ell, cap_b, lim, env_v, cap_v)
         else:
             res = self._qp(b0, ell, env, lim, env_v, cap_v, start_accel_mps2)
-        return replace(res, infeasible_start=over) if over else res
+        res = replace(res, infeasible_start=over) if over else res
+        return replace(res, lateral_jerk_relaxed=True) if jerk_relaxed else res
 
     # ---- variants ------------------------------------------------------------------------
     def _accel_bounds(self, env: np.ndarray, lim: _Limits) -> tuple[np.ndarray, np.ndarray]:

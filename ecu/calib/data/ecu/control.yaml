@@ -63,7 +63,12 @@ macadam_preview:
 osqp:
   eps_abs: 1.0e-4
   eps_rel: 1.0e-4
-  max_iter: 4000
+  # Iteration budget (issue #16; deterministic, as the ACC's below): with the MPC's bounds
+  # equal to the monitor's (ecu/calib/limits.py) the ISO 3888-1 course at 80 km/h, default
+  # calibration, took p50 10 / p99 300 / max 315 iterations per 8-cycle window (ADAS_Diag
+  # page 7; 2560 of 4000 when the monitor clipped). At the budget the iterate is rejected
+  # (accept_max_iter_residual below) and the monitor sends the shifted previous solution.
+  max_iter: 400
   rho: 0.1
   sigma: 1.0e-6
   alpha: 1.6
@@ -91,6 +96,12 @@ monitor:
   lateral_accel_max_mps2: 3.0
   lateral_jerk_max_mps3: 5.0
   envelope_speed_max_mps: 70.0           # envelope speed for a non-finite or larger speed
+  # One set of limits (DESIGN sec. 9, issue #16; ecu/calib/limits.py): the MPC's steering-rate,
+  # lateral-envelope and torque constraints and the planners' lateral jerk are these limits
+  # times (1 - planning_margin). 2 %: the MPC projects its solution onto its own bounds (the
+  # QP's tolerance, ~4e-4 rad, would be 4 % of a 0.6 deg step at 30 m/s), so the margin only
+  # covers rounding and the speed change of a shifted solution (< 1 % per 0.1 m/s at 20 m/s).
+  planning_margin: 0.02
 
 # Fallback chain: MPC -> previous solution shifted (up to max_shifted_steps cycles) ->
 # pure-pursuit + P speed controller -> HOLD (steering held, gentle braking).
