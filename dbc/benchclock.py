@@ -10,7 +10,8 @@ at the time of the sync they answer:
 * a frame after ``SIM_Clock(t)`` is at ``t`` plus 1 µs per frame before it in the batch (the
   order on the bus, which a logger must keep);
 * ``SIM_Clock`` frames are E2E-checked like every frame: a forged or corrupted one is counted
-  and ignored, it never moves the clock;
+  and ignored, it never moves the clock; given the bench's SecOC key, a ``SIM_Sync`` must also
+  pass its MAC and freshness check (docs/secoc.md) before it can place a batch;
 * a log of an older bench without ``SIM_Clock`` falls back to the lockstep ``SIM_Sync`` step
   (20 ms each), which places the start-of-step batch one step early.
 
@@ -24,6 +25,7 @@ from __future__ import annotations
 import can
 
 from dbc.codec import CanDatabase, FrameParser
+from dbc.secoc import SecOcReceiver
 
 LOCKSTEP_EPOCH_S = 1_767_225_600
 """2026-01-01 00:00:00 UTC: simulated time 0 of every lockstep log (whole seconds, so a log's
@@ -36,12 +38,13 @@ class BenchClock:
     """Simulated send time of each frame, from the ``SIM_Clock`` (or, in old logs, the
     lockstep ``SIM_Sync``) frames seen so far; feed every frame in bus order."""
 
-    def __init__(self, database: CanDatabase | None = None) -> None:
+    def __init__(self, database: CanDatabase | None = None, key: bytes | None = None) -> None:
         db = database or CanDatabase()
+        secoc = SecOcReceiver(db.db, key) if key is not None else None
         self._clock_id = db.specs["SIM_Clock"].frame_id
         self._sync_id = db.specs["SIM_Sync"].frame_id
         self._sync_step_s = db.specs["SIM_Sync"].cycle_time_s
-        self.parser = FrameParser(db, accept=("SIM_Clock", "SIM_Sync"))
+        self.parser = FrameParser(db, accept=("SIM_Clock", "SIM_Sync"), secoc=secoc)
         self._batch_us = 0
         self._index = 0
         self._seen_clock = False

@@ -11,6 +11,12 @@ Three small pieces, in the manner of opendbc's DBC reader / packer / parser:
   counter, or a signal outside its DBC range. Rejections are counted per message and reason;
   :data:`E2E_ERRORS` says which of them every report counts as an E2E error.
 
+Given a SecOC key (:mod:`dbc.secoc`, docs/secoc.md) the packer adds the authenticators and the
+parser verifies them: a secured frame is rejected when its MAC fails or its freshness value is
+stale or used (the E2E alive-counter check of a secured message is replaced by that freshness
+check, which only an authentic frame can move), and a frame with one of the node's own secured
+IDs counts as spoofed only when it fails authentication.
+
 SI units inside: the DBC's ``deg``, ``deg/s``, ``%``, ``ms`` and ``rpm`` become rad, rad/s,
 fraction (0..1), s and rad/s at this edge. Enumerations are plain ints (see the DBC's VAL_).
 """
@@ -29,6 +35,8 @@ from typing import cast
 import can
 import cantools
 from cantools.autosar.end_to_end import compute_profile2_crc
+
+from dbc.secoc import PARTNERS, SECURED, AuthReject, SecOcReceiver, SecOcSender
 
 DEFAULT_DBC = Path(str(files("dbc").joinpath("adas_bus.dbc")))  # package data (wheel)
 
@@ -58,6 +66,10 @@ class Reject(StrEnum):
     MALFORMED = "malformed"
     """A remote or error frame, a CAN FD frame on this classic-CAN ID, or a multiplexer value
     the DBC lacks."""
+    AUTH = "auth"
+    """A secured frame whose SecOC MAC does not verify (only with a key, :mod:`dbc.secoc`)."""
+    FRESHNESS = "freshness"
+    """A secured frame with a valid MAC and a stale or already used freshness value."""
 
     @property
     def is_e2e_error(self) -> bool:
@@ -66,7 +78,15 @@ class Reject(StrEnum):
 
 
 E2E_ERRORS: frozenset[Reject] = frozenset(
-    (Reject.CRC, Reject.COUNTER, Reject.LENGTH, Reject.RANGE, Reject.MALFORMED)
+    (
+        Reject.CRC,
+        Reject.COUNTER,
+        Reject.LENGTH,
+        Reject.RANGE,
+        Reject.MALFORMED,
+        Reject.AUTH,
+        Reject.FRESHNESS,
+    )
 )
 """The one rule of what counts as an E2E error, for ``canlog e2e`` and the HIL report alike:
 every rejection of a frame of a DBC message. A frame of an ID the DBC lacks
@@ -197,17 +217,26 @@ def e2e_crc(payload: bytes | bytearray, data_id: int) -> int:
 class FramePacker:
     """Encodes SI values into E2E-protected frames; one instance per transmitting node."""
 
-    def __init__(self, database: CanDatabase) -> None:
+    def __init__(self, database: CanDatabase, key: bytes | None = None) -> None:
         self.database = database
+        self.secoc = SecOcSender(database.db, key) if key is not None else None
+        """Adds the SecOC authenticators (:mod:`dbc.secoc`) when the node has a key."""
         self._counters: dict[int, int] = {}
         self.saturated: Counter[str] = Counter()
         """Per ``message.signal``: how often a value had to be clipped to the DBC range."""
 
-    def encode(self, name: str, values: Mapping[str, float], timestamp: float = 0.0) -> can.Message:
+    def encode(
+        self,
+        name: str,
+        values: Mapping[str, float],
+        timestamp: float = 0.0,
+        step: int | None = None,
+    ) -> can.Message:
         """Encode ``values`` (SI units) of message ``name`` into a frame.
 
         Missing signals are sent as 0 (clipped into range). NaN is sent as the range value
-        nearest zero and counted as a saturation.
+        nearest zero and counted as a saturation. ``step``: the full ``SIM_Sync`` step a
+        secured command answers (its freshness value, :mod:`dbc.secoc`).
         """
         spec = self.database.specs[name]
         msg = self.database.db.get_message_by_frame_id(spec.frame_id)
@@ -235,6 +264,8 @@ class FramePacker:
         self._counters[spec.frame_id] = counter
         phys[COUNTER_SIGNAL] = counter
         data = bytearray(msg.encode(phys, scaling=True, padding=False, strict=False))
+        if self.secoc is not None:
+            self.secoc.protect(name, data, step)
         data[0] = e2e_crc(data, spec.data_id)
         return can.Message(
             arbitration_id=spec.frame_id,
@@ -252,6 +283,9 @@ class Decoded:
     values: dict[str, float]
     timestamp: float
     counter: int
+    authenticated: tuple[Decoded, ...] = ()
+    """The authentic PDUs this secured carrier authenticated (e.g. the cycle's
+    ``ADAS_TorqueCmd`` with its ``ADAS_SteerCmd``), accepted with it."""
 
 
 class FrameParser:
@@ -260,7 +294,11 @@ class FrameParser:
     ``accept`` limits the messages this node consumes; other messages of the DBC are counted as
     ignored, IDs that are not in the DBC as unknown (a rejection).
     ``sent_by_self`` names messages this node transmits: a frame with one of those IDs that
-    arrives from the bus was sent by another node (spoofing) and is counted, never decoded.
+    arrives from the bus was sent by another node (spoofing) and is counted, never decoded;
+    with ``secoc``, a frame of an own secured message is counted only when it fails
+    authentication (an authentic one is the node's own frame heard back, ignored).
+    ``secoc``: the node's SecOC verifier (:mod:`dbc.secoc`); without it secured messages are
+    checked as plain E2E messages (log tools without the key).
     """
 
     def __init__(
@@ -268,8 +306,10 @@ class FrameParser:
         database: CanDatabase,
         accept: Iterable[str] | None = None,
         sent_by_self: Iterable[str] = (),
+        secoc: SecOcReceiver | None = None,
     ) -> None:
         self.database = database
+        self.secoc = secoc
         names = set(database.specs) if accept is None else set(accept)
         unknown = names - set(database.specs)
         if unknown:
@@ -305,7 +345,11 @@ class FrameParser:
         self.last_reject = None
         fid = frame.arbitration_id
         if fid in self._own and not frame.is_extended_id:
-            self.spoofed[self.database.by_id[fid].name] += 1
+            name = self.database.by_id[fid].name
+            if self.secoc is None or name not in SECURED:
+                self.spoofed[name] += 1
+            else:
+                self._own_secured(frame, name)
             return None
         spec = self._accept.get(fid)
         if spec is None or frame.is_extended_id:
@@ -341,6 +385,8 @@ class FrameParser:
             self._reject(spec.name, Reject.CRC)
             return None
         counter = data[1] & 0x0F
+        if self.secoc is not None and spec.name in SECURED:
+            return self._secured(spec, data, float(frame.timestamp))
         last = self._last_counter.get(fid)
         if last is not None and (counter - last) % COUNTER_MODULO != 1:
             if counter != last:
@@ -349,20 +395,87 @@ class FrameParser:
             self._reject(spec.name, Reject.COUNTER)
             return None
         self._last_counter[fid] = counter
-        msg = self.database.db.get_message_by_frame_id(fid)
+        values = self._values(spec, data)
+        if isinstance(values, Reject):
+            self._reject(spec.name, values)
+            return None
+        self.accepted[spec.name] += 1
+        return Decoded(spec.name, values, float(frame.timestamp), counter)
+
+    def _values(self, spec: MessageSpec, data: bytes) -> dict[str, float] | Reject:
+        """SI values of an E2E-valid payload, or why it is rejected (malformed, range)."""
+        msg = self.database.db.get_message_by_frame_id(spec.frame_id)
         try:
             # no choices, no container: numbers only
             raw = cast("dict[str, float]", msg.decode(data, decode_choices=False, scaling=True))
         except Exception:  # noqa: BLE001 - cantools raises several types on bad multiplexers
-            self._reject(spec.name, Reject.MALFORMED)
-            return None
+            return Reject.MALFORMED
         values: dict[str, float] = {}
         for sig_name, v in raw.items():
             s = spec.signals[sig_name]
             tol = 0.5 * s.resolution
             if not (s.minimum - tol <= v <= s.maximum + tol):
-                self._reject(spec.name, Reject.RANGE)
-                return None
+                return Reject.RANGE
             values[sig_name] = v if s.is_enum else v * s.si_factor
+        return values
+
+    def _secured(self, spec: MessageSpec, data: bytes, timestamp: float) -> Decoded | None:
+        """A secured message (E2E CRC and length checked): its values, then SecOC. An
+        authentic PDU waits for its carrier; a carrier is accepted with the PDUs it
+        authenticates. The freshness value replaces the alive-counter check."""
+        assert self.secoc is not None
+        values = self._values(spec, data)
+        if isinstance(values, Reject):
+            self._reject(spec.name, values)
+            return None
+        if spec.name in PARTNERS:
+            for fid, _ in self.secoc.offer_partner(spec.frame_id, data).dropped:
+                self._reject(self.database.by_id[fid].name, Reject.AUTH)
+            self.last_reject = None  # this frame itself is pending, not rejected
+            return None
+        v = self.secoc.verify(spec.name, data)
+        for fid, _ in v.dropped:
+            self.rejected[(self.database.by_id[fid].name, Reject.AUTH)] += 1
+        if v.reject is not None:
+            reason = Reject.AUTH if v.reject is AuthReject.MAC else Reject.FRESHNESS
+            self._reject(spec.name, reason)
+            return None
+        partners = []
+        for fid, pdata in v.partners:
+            pspec = self.database.by_id[fid]
+            pvalues = self._values(pspec, pdata)
+            assert not isinstance(pvalues, Reject)  # checked when it was offered
+            self.accepted[pspec.name] += 1
+            partners.append(Decoded(pspec.name, pvalues, timestamp, pdata[1] & 0x0F))
         self.accepted[spec.name] += 1
-        return Decoded(spec.name, values, float(frame.timestamp), counter)
+        return Decoded(spec.name, values, timestamp, data[1] & 0x0F, tuple(partners))
+
+    def _own_secured(self, frame: can.Message, name: str) -> None:
+        """A frame with one of this node's own secured IDs from the bus: spoofed unless it
+        authenticates (counted also as an AUTH or FRESHNESS rejection)."""
+        assert self.secoc is not None
+        spec = self.database.specs[name]
+        data = bytes(frame.data)
+        if (
+            frame.is_remote_frame
+            or frame.is_error_frame
+            or frame.is_fd
+            or len(data) != spec.length
+            or frame.dlc != spec.length
+            or data[0] != e2e_crc(data, spec.data_id)
+        ):
+            self.spoofed[name] += 1
+            return
+        if name in PARTNERS:
+            for fid, _ in self.secoc.offer_partner(spec.frame_id, data).dropped:
+                self.spoofed[self.database.by_id[fid].name] += 1
+            return
+        v = self.secoc.verify(name, data)
+        for fid, _ in v.dropped:
+            self.spoofed[self.database.by_id[fid].name] += 1
+        if v.reject is not None:
+            self.spoofed[name] += 1
+            reason = Reject.AUTH if v.reject is AuthReject.MAC else Reject.FRESHNESS
+            self.rejected[(name, reason)] += 1
+            return
+        self.ignored[name] += 1  # the node's own authentic frame, heard back

@@ -94,6 +94,8 @@ class DiagPage(IntEnum):
     MONITOR_STEER = 4
     MONITOR_LATERAL = 5
     MONITOR_TORQUE_GUARDS = 6
+    SECOC = 12
+    """SecOC verification failures (issue #23b, docs/secoc.md)."""
 
 
 class Gear(IntEnum):

@@ -32,6 +32,7 @@ from dbc.cli_util import (  # noqa: E402
     parse_cli,
     report_option_errors,
 )
+from dbc.secoc import KEY_ENV, require_key  # noqa: E402
 from ecu.calib.bundled import default_vehicle_file  # noqa: E402
 
 if TYPE_CHECKING:
@@ -87,6 +88,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--planner-worker", choices=("process", "thread", "inline"), default=None,
         help="where path/speed planning runs (default: from the planning calibration)",
+    )  # fmt: skip
+    p.add_argument(
+        "--secoc-key", type=Path, default=None,
+        help=f"SecOC key file (32 hex digits; default: the file named by ${KEY_ENV}); "
+        "required (docs/secoc.md)",
     )  # fmt: skip
     return p
 
@@ -201,6 +207,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         cfg, calib_dir = _calibration(args)  # the --set copies are kept until the ECU exits
+        key = require_key(args.secoc_key)
         bus, out_file = _open(args)
     except (ConfigError, BusSpecError, ValueError) as exc:
         print(f"ecu: {exc}", file=sys.stderr)
@@ -212,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         app = build_app(
             cfg, str(args.vehicle), str(args.map), bus, mode=run_mode(args),
-            overrides=overrides_from(args), planner_mode=args.planner_worker,
+            overrides=overrides_from(args), planner_mode=args.planner_worker, secoc_key=key,
         )  # fmt: skip
     except ConfigError as exc:
         print(f"ecu: {exc}", file=sys.stderr)

@@ -67,7 +67,8 @@ MONITOR_LIMITS = (
     LimitFlag.TORQUE_RATE,
 )
 """The output-monitor limits counted per limit (``ADAS_Diag`` pages 4-6)."""
-DIAG_PAGES = 7
+DIAG_PAGES: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6, 12)
+"""The ``ADAS_Diag`` pages in their rotation order, one per cycle (12: SecOC, docs/secoc.md)."""
 STEER_REQUEST_MAX_RAD = math.radians(500.0)
 """``ADAS_SteerCmd.SteerWheelAngleReq``'s DBC range (a held angle sent in a fault cycle)."""
 CYCLE_STAGES = ("rx", "tactical", "planning", "control", "tx")
@@ -650,8 +651,8 @@ class EcuCore:
 
     def _next_diag_page(self) -> int:
         """This cycle's ``ADAS_Diag`` page (they rotate, one per cycle)."""
-        page = self._diag_page
-        self._diag_page = (page + 1) % DIAG_PAGES
+        page = DIAG_PAGES[self._diag_page]
+        self._diag_page = (self._diag_page + 1) % len(DIAG_PAGES)
         return page
 
     def counters(self) -> CoreCounters:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import gzip
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -23,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dbc.codec import CanDatabase
+from dbc.secoc import KEY_ENV, TEST_KEY
 from ecu.calib.bundled import resource_dir
 from ecu.runtime.replay import read_frames
 
@@ -32,6 +34,13 @@ BIN = Path(sys.executable).parent
 REPO = resource_dir("ecu").parent
 """The folder holding the packages (a checkout or site-packages): the reference's map path
 is relative to it."""
+
+
+def _test_key_file(folder: Path) -> Path:
+    """:data:`dbc.secoc.TEST_KEY` in a file of ``folder``."""
+    path = folder / "secoc-test.key"
+    path.write_text(TEST_KEY.hex() + "\n", encoding="ascii")
+    return path
 
 
 def ecu_ids(db: CanDatabase) -> set[int]:
@@ -48,10 +57,15 @@ def record(seconds: float) -> Path:
     ecu, _ = parse_sections(sc.ecu, sc.checks)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
+        # the documented SecOC test key (docs/secoc.md), so that the replay can verify the
+        # reference's SIM_Sync frames and sign its commands as the recording did
+        env = {**os.environ, KEY_ENV: str(_test_key_file(out))}
         subprocess.run(
-            [str(BIN / "hil"), "run", SCENARIO, "--out", str(out), "--quiet", "--no-figures"],
-            check=False, cwd=REPO, timeout=1200,
+            [str(BIN / "hil"), "run", SCENARIO, "--out", str(out / "run"), "--quiet",
+             "--no-figures"],
+            check=False, cwd=REPO, timeout=1200, env=env,
         )  # fmt: skip
+        out = out / "run"
         lines = (out / "candump.log").read_text().splitlines()
     sync = f" {CanDatabase().specs['SIM_Sync'].frame_id:03X}#"
     last_step = round(seconds / 0.02)
@@ -88,8 +102,10 @@ def check() -> ReplayDiff:
     meta = json.loads((REFERENCE_DIR / f"{SCENARIO}.json").read_text())
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "replayed.log"
+        key = _test_key_file(Path(tmp))
         proc = subprocess.run(
-            [str(BIN / "ecu"), "--replay", str(ref), "--out", str(out), *meta["ecu_args"]],
+            [str(BIN / "ecu"), "--replay", str(ref), "--out", str(out), "--secoc-key", str(key),
+             *meta["ecu_args"]],
             capture_output=True, text=True, cwd=REPO, timeout=1200,
         )  # fmt: skip
         if proc.returncode != 0:

@@ -35,6 +35,7 @@ from typing import Literal
 from dbc.bus.spec import DEFAULT_BUS_SPEC, BusSpecError, open_bus, parse_bus_spec
 from dbc.codec import CanDatabase, FrameParser
 from dbc.enums import ControllerState, TacticalState
+from dbc.secoc import KEY_ENV, write_random_key
 from ecu.calib.bundled import resource_dir
 from ecu.calib.control_config import ControlConfig
 from ecu.calib.ecu_config import EcuConfig
@@ -377,6 +378,12 @@ def run_scenario(
     for f in (logger_stats, injector_stats, *out_dir.glob(STALL_FILES)):
         f.unlink(missing_ok=True)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    # SecOC (docs/secoc.md): the ECU, the plant and the logger share a key, a fresh random one
+    # per run in the run's folder unless the caller names one (the replay reference's test
+    # key); the injector, an attacker, never gets it
+    if not env.get(KEY_ENV):
+        env[KEY_ENV] = str(write_random_key(out_dir / "secoc.key"))
+    attacker_env = {k: v for k, v in env.items() if k != KEY_ENV}
     procs: dict[str, subprocess.Popen] = {}
     files = {name: (out_dir / f"{name}.out").open("w") for name in ("logger", "ecu", "plant")}
     progress = _Progress(bus_spec, quiet)
@@ -464,7 +471,7 @@ def run_scenario(
                  "--bus", bus_spec, "--stats-file", str(injector_stats),
                  "--ready-file", str(inj_ready)],
                 stdout=files["injector"], stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                env=env,
+                env=attacker_env,
             )  # fmt: skip
             deadline = time.monotonic() + 60.0
             while not inj_ready.exists():

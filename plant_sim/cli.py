@@ -17,6 +17,7 @@ from dbc.cli_util import (
     parse_cli,
     report_option_errors,
 )
+from dbc.secoc import KEY_ENV, SecOcKeyError, require_key
 from ecu.calib.loader import ConfigError
 
 
@@ -37,6 +38,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--start-timeout", type=float, default=30.0,
         help="lockstep: wall seconds to wait for the ECU's first status (default 30)",
+    )  # fmt: skip
+    p.add_argument(
+        "--secoc-key", type=Path, default=None,
+        help=f"SecOC key file (32 hex digits; default: the file named by ${KEY_ENV}); "
+        "required: only commands authenticated with it are executed (docs/secoc.md)",
     )  # fmt: skip
     return p
 
@@ -69,7 +75,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         sim = Simulation.from_scenario(args.scenario)
-    except ConfigError as exc:
+        key = require_key(args.secoc_key)
+    except (ConfigError, SecOcKeyError) as exc:
         print(f"plant-sim: {exc}", file=sys.stderr)
         return 2
     try:
@@ -79,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     node = PlantNode(
         sim, bus, mode=args.mode, duration_s=args.duration,
-        status_timeout_s=args.status_timeout, start_timeout_s=args.start_timeout,
+        status_timeout_s=args.status_timeout, start_timeout_s=args.start_timeout, secoc_key=key,
     )  # fmt: skip
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: node.stop())

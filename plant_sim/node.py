@@ -11,12 +11,22 @@ Each 20 ms step k (simulated time t_k = 20 k ms) the node
    due then on the way (10 ms messages), then (realtime) sleeps until the wall clock reaches
    t_{k+1}.
 
-Commands are E2E-checked like every frame. If they stop (no valid steering and torque command
-for ``command_timeout_factor`` cycle times) or the ECU disables them after having engaged, the
-node does what a vehicle gateway does: it holds the steering request, ramps drive torque out
-and brakes at 2 m/s² to standstill (:meth:`Simulation.safe_stop_commands`), and reports it
-(``SIM_Status.CmdTimeout``). Before the ECU engages the first time, the node's own cruise
-control holds the scenario's initial speed in lane (the "driver" who hands over).
+Commands are E2E-checked like every frame and, with a SecOC key (the ``plant-sim`` command
+requires one; docs/secoc.md), authenticated: the node executes only the torque and steering
+commands of a bundle whose MAC (carried in ``ADAS_SteerCmd``) verifies with a fresh freshness
+value (the step it answers, within the command timeout of the node's own step), and in
+lockstep takes an ``ADAS_Status`` as the end of the ECU's step only after that step's
+authenticated commands. A forged frame changes no state: the ECU's own frames that follow are
+accepted (no alive-counter resynchronisation is needed; the freshness is time-based). The
+"enabled ECU status" the actuators require is the enable bits of the authenticated commands;
+the unauthenticated ``ADAS_Status`` is never used for actuation.
+
+If they stop (no valid steering and torque command for ``command_timeout_factor`` cycle times)
+or the ECU disables them after having engaged, the node does what a vehicle gateway does: it
+holds the steering request, ramps drive torque out and brakes at 2 m/s² to standstill
+(:meth:`Simulation.safe_stop_commands`), and reports it (``SIM_Status.CmdTimeout``). Before the
+ECU engages the first time, the node's own cruise control holds the scenario's initial speed in
+lane (the "driver" who hands over).
 
 The scenario's frame faults (``faults.frames``, :class:`plant_sim.faults.FrameFaultLayer`) sit
 in the transmit path: every frame passes the layer, which may drop, delay, duplicate, reorder or
@@ -37,6 +47,7 @@ import can
 from dbc.codec import CanDatabase, FramePacker, FrameParser
 from dbc.enums import MeasState, PosQuality, RadarStatus, SyncMode
 from dbc.schedule import TxSchedule
+from dbc.secoc import SecOcReceiver
 from plant_sim.faults import FrameFaultLayer
 from plant_sim.sim import ActuatorCommands, Simulation
 
@@ -73,6 +84,7 @@ class PlantNode:
         status_timeout_s: float = 2.0,
         start_timeout_s: float = 30.0,
         command_timeout_factor: float = 5.0,
+        secoc_key: bytes | None = None,
     ) -> None:
         self.sim = sim
         self.bus = bus
@@ -81,9 +93,17 @@ class PlantNode:
         self.duration_s = duration_s if duration_s is not None else sim.scenario.duration_s
         self.status_timeout_s = status_timeout_s
         self.start_timeout_s = start_timeout_s
-        self.packer = FramePacker(self.db)
+        self.packer = FramePacker(self.db, secoc_key)
         ecu_tx = ["ADAS_SteerCmd", "ADAS_TorqueCmd", "ADAS_Status"]
-        self.parser = FrameParser(self.db, accept=ecu_tx)
+        # the freshness window is the command timeout: an older command is not used anyway
+        self.secoc = (
+            SecOcReceiver(self.db.db, secoc_key, window_steps=int(command_timeout_factor))
+            if secoc_key is not None
+            else None
+        )
+        self.parser = FrameParser(self.db, accept=ecu_tx, secoc=self.secoc)
+        self._auth_echo: int | None = None
+        """StepEcho of the newest authenticated command bundle."""
         sent_by_plant = [
             s.name
             for s in self.db.specs.values()
@@ -140,10 +160,16 @@ class PlantNode:
         now = self.sim.time_s
         if d.name == "ADAS_SteerCmd":
             self._steer, self._steer_t = d.values, now
+            self._auth_echo = int(d.values["StepEcho"])
+            for p in d.authenticated:  # the bundle's ADAS_TorqueCmd (SecOC)
+                self._torque, self._torque_t = p.values, now
+                self.stats.commands_accepted += 1
         elif d.name == "ADAS_TorqueCmd":
             self._torque, self._torque_t = d.values, now
         else:
-            self._status_echo = int(d.values["StepEcho"])
+            echo = int(d.values["StepEcho"])
+            if self.secoc is None or echo == self._auth_echo:
+                self._status_echo = echo
         self.stats.commands_accepted += 1
 
     def _drain(self) -> None:
@@ -393,6 +419,8 @@ class PlantNode:
             if self._stop or self.sim.scenario_over:
                 break
             t_ms = step * STEP_MS
+            if self.secoc is not None:
+                self.secoc.now_step = step  # the receiver's time: commands answer step <= this
             self._send_due(t_ms, step)
             self._send(
                 "SIM_Sync",

@@ -20,9 +20,11 @@ import numpy as np
 import pytest
 
 from dbc.codec import CanDatabase, FramePacker, FrameParser, e2e_crc
+from dbc.enums import DiagPage
 from ecu.calib.ecu_config import load_ecu_config
 from ecu.calib.road import load_road
 from ecu.calib.vehicle import load_vehicle
+from ecu.core import DIAG_PAGES
 from ecu.io.carcontroller import MONITOR_LIMIT_SIGNALS
 from ecu.runtime.app import EcuApp, RunMode
 from ecu.runtime.config import resolve_config
@@ -261,7 +263,7 @@ def test_an_adopted_plan_is_sent_as_eight_points_in_the_cycle_it_takes_effect(ri
     assert len(adopted) == core.stats.plans_adopted == core.stats.plan_reports
 
 
-def test_diag_pages_rotate_through_all_seven(rig):
+def test_diag_pages_rotate_through_all_pages(rig):
     app, _, run, _ = rig
     stats = app.core.stats
     stats.monitor_interventions = 70_000  # saturates at 65535
@@ -270,7 +272,10 @@ def test_diag_pages_rotate_through_all_seven(rig):
     limits = {name: by_flag[flag] for name, flag in MONITOR_LIMIT_SIGNALS.items()}
     run(15)
     diag = [v for _, name, v in run.frames if name == "ADAS_Diag"]
-    assert [int(v["DiagPage"]) for v in diag] == [k % 7 for k in range(15)]
+    assert [int(v["DiagPage"]) for v in diag] == [
+        DIAG_PAGES[k % len(DIAG_PAGES)] for k in range(15)
+    ]
+    assert set(DIAG_PAGES) == {int(p) for p in DiagPage}  # every page of the DBC is sent
     last = {int(v["DiagPage"]): v for v in diag}
     assert last[4]["MonitorInterventions"] == 65535
     assert stats.monitor_limits == by_flag  # no clip in these cycles

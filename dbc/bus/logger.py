@@ -92,6 +92,7 @@ class CandumpLogger:
         out: TextIO,
         iface: str = "vcan0",
         clock: Literal["wall", "lockstep"] = "wall",
+        key: bytes | None = None,
     ) -> None:
         self.bus = bus
         self.out = out
@@ -99,7 +100,8 @@ class CandumpLogger:
         self.clock = clock
         self.stats = LogStats()
         self._stop = threading.Event()
-        self._clock = BenchClock() if clock == "lockstep" else None
+        # with the bench's SecOC key an unauthenticated SIM_Sync never moves the clock
+        self._clock = BenchClock(key=key) if clock == "lockstep" else None
         self._drops_at_start = udp_drops(self._inode())
 
     def _inode(self) -> int | None:
@@ -155,6 +157,7 @@ def record_main(args: list[str] | None = None) -> int:
     import argparse
 
     from dbc.bus.spec import DEFAULT_BUS_SPEC, BusSpecError, open_bus
+    from dbc.secoc import KEY_ENV, SecOcKeyError, resolve_key
 
     p = argparse.ArgumentParser(prog="canlog record", description=__doc__.splitlines()[0])
     p.add_argument("--bus", default=DEFAULT_BUS_SPEC, help="bus spec (default: %(default)s)")
@@ -165,17 +168,22 @@ def record_main(args: list[str] | None = None) -> int:
     p.add_argument("--count", type=int, default=None, help="stop after this many frames")
     p.add_argument("--ready-file", type=Path, default=None, help="touch when listening")
     p.add_argument(
+        "--secoc-key", type=Path, default=None,
+        help=f"SecOC key file (default: ${KEY_ENV} if set): verify SIM_Sync before using it",
+    )  # fmt: skip
+    p.add_argument(
         "--stats-file", type=Path, default=None,
         help="write frames, kernel drops and undecodable datagrams as JSON here at the end",
     )  # fmt: skip
     ns = p.parse_args(args)
     try:
+        key = resolve_key(ns.secoc_key)
         bus = open_bus(ns.bus)
-    except BusSpecError as exc:
+    except (BusSpecError, SecOcKeyError) as exc:
         print(f"canlog record: {exc}", file=sys.stderr)
         return 2
     with ns.out.open("w", encoding="ascii") as out:
-        logger = CandumpLogger(bus, out, iface=ns.iface, clock=ns.clock)
+        logger = CandumpLogger(bus, out, iface=ns.iface, clock=ns.clock, key=key)
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: logger.stop())
         if ns.ready_file:

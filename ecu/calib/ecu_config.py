@@ -151,6 +151,16 @@ class DegradedParams:
 
 
 @dataclass(frozen=True)
+class SecOcParams:
+    """SecOC verification of secured frames (docs/secoc.md)."""
+
+    window_steps: int = field(metadata=rng(ge=0, le=255))
+    """How many 20 ms steps old a secured command's freshness value may be (its step behind
+    the receiver's newest authenticated SIM_Sync step); the 8-bit StepEcho rebuilds at most
+    255."""
+
+
+@dataclass(frozen=True)
 class DrivingParams:
     desired_speed_mps: float = field(metadata=rng(gt=0, le=60))
     """Maximum speed of the run (scenario limit, paper: 25 m/s in Tests 3-4)."""
@@ -180,6 +190,7 @@ class EcuConfig:
     degraded: DegradedParams
     standstill: StandstillParams
     driving: DrivingParams
+    secoc: SecOcParams
     spoofed_frames_to_fault: int = field(metadata=rng(ge=1))
     source_dir: str = ""
     """Not a calibration key: the folder the file was read from (set by

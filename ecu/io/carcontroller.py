@@ -1,8 +1,9 @@
 """State -> frames (the openpilot CarController shape): the core's :class:`ecu.core.CycleOutputs`
 as the signal values of the ECU's messages, in their order on the bus.
 
-Every signal name of a message the ECU transmits is here. A cycle sends the steering and
-torque commands, the plan and its points, the diagnostic page and, last, the status; a cycle
+Every signal name of a message the ECU transmits is here. A cycle sends the torque and
+steering commands (in that order: the steering frame carries the SecOC authenticator of both,
+docs/secoc.md), the plan and its points, the diagnostic page and, last, the status; a cycle
 abandoned by an exception sends the commands disabled, the diagnostic page and the status
 FAULT; shutdown sends the disengage frames.
 """
@@ -14,6 +15,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from dbc.codec import Reject
+from dbc.enums import DiagPage
 from ecu.core import MONITOR_LIMITS, CoreCounters, CycleOutputs, PlanPoint, PlanReport
 from ecu.safety.monitor import CommandSource, LimitFlag
 from ecu.safety.supervision import ControllerState, FaultCode
@@ -68,11 +70,11 @@ def cycle_frames(out: CycleOutputs, rx: RxCounts, timing: LoopTiming) -> list[Fr
     echo = out.step_echo
     steer, torque = out.steer, out.torque
     frames: list[Frame] = [
-        ("ADAS_SteerCmd", {"SteerReqEnable": int(steer.enable), "CmdSource": int(steer.source),
-                           "SteerWheelAngleReq": steer.angle_rad, "StepEcho": echo}),
         ("ADAS_TorqueCmd", {"TorqueReqEnable": int(torque.enable),
                             "DriveTorqueReq": torque.drive_nm, "BrakeTorqueReq": torque.brake_nm,
                             "ThrottleReq": torque.throttle, "StepEcho": echo}),
+        ("ADAS_SteerCmd", {"SteerReqEnable": int(steer.enable), "CmdSource": int(steer.source),
+                           "SteerWheelAngleReq": steer.angle_rad, "StepEcho": echo}),
     ]  # fmt: skip
     if out.plan is not None:
         frames.append(("ADAS_Plan", plan_values(out.plan)))
@@ -97,9 +99,9 @@ def cycle_frames(out: CycleOutputs, rx: RxCounts, timing: LoopTiming) -> list[Fr
 def _fault_frames(out: CycleOutputs, rx: RxCounts, timing: LoopTiming) -> list[Frame]:
     echo, hold = out.step_echo, int(CommandSource.HOLD)
     return [
+        ("ADAS_TorqueCmd", {"TorqueReqEnable": 0, "StepEcho": echo}),
         ("ADAS_SteerCmd", {"SteerReqEnable": 0, "CmdSource": hold,
                            "SteerWheelAngleReq": out.steer.angle_rad, "StepEcho": echo}),
-        ("ADAS_TorqueCmd", {"TorqueReqEnable": 0, "StepEcho": echo}),
         ("ADAS_Diag", diag_values(out.diag_page, out.counters, rx, timing)),
         ("ADAS_Status", {"ControllerState": int(out.status.controller_state),
                          "FaultCode": int(out.status.fault),
@@ -146,8 +148,8 @@ def diag_values(
 
 
 def _page_counters(page: int, c: CoreCounters, rx: RxCounts, timing: LoopTiming) -> dict[str, int]:
+    rej = rx.reject_counts()
     if page in (0, 1):
-        rej = rx.reject_counts()
         if page == 0:
             return {
                 "RxCrcErrors": rej[Reject.CRC],
@@ -165,6 +167,8 @@ def _page_counters(page: int, c: CoreCounters, rx: RxCounts, timing: LoopTiming)
             "QpFailures": c.qp_failures,
             "DeadlineMisses": timing.deadline_misses,
         }
+    if page == DiagPage.SECOC:
+        return {"RxAuthErrors": rej[Reject.AUTH], "RxFreshnessErrors": rej[Reject.FRESHNESS]}
     if page == 3:
         return {
             "FallbackCycles": c.fallback_cycles,
@@ -191,11 +195,14 @@ def _page_counters(page: int, c: CoreCounters, rx: RxCounts, timing: LoopTiming)
     }
 
 
-def disengage_frames(steer_rad: float, fault: FaultCode = FaultCode.SHUTDOWN) -> list[Frame]:
-    """Final frames on shutdown: commands disabled (steering held), status says why."""
+def disengage_frames(
+    steer_rad: float, step_echo: int = 0, fault: FaultCode = FaultCode.SHUTDOWN
+) -> list[Frame]:
+    """Final frames on shutdown: commands disabled (steering held), status says why;
+    ``step_echo``: the low byte of the last step answered (the commands' freshness)."""
     return [
+        ("ADAS_TorqueCmd", {"TorqueReqEnable": 0, "StepEcho": step_echo}),
         ("ADAS_SteerCmd", {"SteerReqEnable": 0, "SteerWheelAngleReq": steer_rad,
-                           "CmdSource": int(CommandSource.HOLD)}),
-        ("ADAS_TorqueCmd", {"TorqueReqEnable": 0}),
+                           "CmdSource": int(CommandSource.HOLD), "StepEcho": step_echo}),
         ("ADAS_Status", {"ControllerState": int(ControllerState.OFF), "FaultCode": int(fault)}),
     ]  # fmt: skip

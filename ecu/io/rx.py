@@ -22,6 +22,7 @@ from typing import Protocol
 import can
 
 from dbc.codec import CanDatabase, FrameParser, Reject
+from dbc.secoc import SecOcReceiver
 from ecu.core import RadarTrack, Verdict
 from ecu.io.carstate import radar_tracks
 from ecu.safety.supervision import FaultCode
@@ -32,6 +33,8 @@ _REJECT_FAULT = {
     Reject.LENGTH: FaultCode.INPUT_E2E,
     Reject.MALFORMED: FaultCode.INPUT_E2E,
     Reject.RANGE: FaultCode.INPUT_RANGE,
+    Reject.AUTH: FaultCode.INPUT_E2E,
+    Reject.FRESHNESS: FaultCode.INPUT_E2E,
 }
 
 
@@ -77,6 +80,7 @@ class RxLayer:
         supervisor: SupervisionFeed,
         node: str = "ADAS_ECU",
         plausibility: Callable[[str, dict[str, float], float], FaultCode | None] | None = None,
+        secoc: SecOcReceiver | None = None,
     ) -> None:
         self.bus = bus
         self.plausibility = plausibility
@@ -87,7 +91,9 @@ class RxLayer:
         self.supervisor = supervisor
         consumed = [s.name for s in database.specs.values() if node in s.receivers]
         own = [s.name for s in database.messages_sent_by(node)]
-        self.parser = FrameParser(database, accept=consumed, sent_by_self=own)
+        # SecOC (docs/secoc.md): SIM_Sync verified; own command IDs spoofed only when they
+        # fail authentication
+        self.parser = FrameParser(database, accept=consumed, sent_by_self=own, secoc=secoc)
         self.consumed = consumed
         self.latest: dict[str, dict[str, float]] = {}
         self.received_at: dict[str, float] = {}

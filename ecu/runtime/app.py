@@ -28,6 +28,7 @@ from typing import TextIO
 import can
 
 from dbc.codec import CanDatabase, FramePacker
+from dbc.secoc import SecOcReceiver
 from ecu.calib.ecu_config import EcuConfig
 from ecu.calib.road import Road, load_road
 from ecu.calib.vehicle import VehicleCalibration, load_vehicle
@@ -87,6 +88,7 @@ class EcuApp:
         log: TextIO | None = None,
         timer: Callable[[], float] = time.perf_counter,
         err: TextIO | None = None,
+        secoc_key: bytes | None = None,
     ) -> None:
         if (mode is RunMode.REPLAY) != isinstance(bus, ReplayBus):
             raise ValueError("replay mode runs on a ReplayBus, and a ReplayBus only replays")
@@ -105,14 +107,22 @@ class EcuApp:
         self.bus = bus
         self.log = log if log is not None else sys.stdout
         self.db = CanDatabase()
-        self.packer = FramePacker(self.db)
+        # SecOC (docs/secoc.md): the commands authenticated, the sync verified; without a key
+        # (in-process tests of other layers) plain E2E; the ``ecu`` command requires one
+        self.packer = FramePacker(self.db, secoc_key)
+        self._tx_step = 0
+        """The full SIM_Sync step of the frames sent last (the commands' freshness)."""
         self.stats = LoopStats()
         self._stop = False
         self._implausible_logged: set[str] = set()
         self._exception_kinds: set[tuple[str, str, str, int]] = set()
         self.plausibility = InputPlausibility(road, config.ecu.plausibility)
         self.verdicts = VerdictLog(config.ecu.supervision.messages)
-        self.rx = RxLayer(bus, self.db, self.verdicts, plausibility=self._plausible)
+        self.rx = RxLayer(
+            bus, self.db, self.verdicts, plausibility=self._plausible,
+            secoc=SecOcReceiver(self.db.db, secoc_key, config.ecu.secoc.window_steps)
+            if secoc_key is not None else None,
+        )  # fmt: skip
         self.planner = PlannerWorker(
             PlannerSetup(road.spec, config.planning, vehicle),
             deterministic=self.lockstep,
@@ -169,6 +179,7 @@ class EcuApp:
         commands are disabled at once and the vehicle's gateway takes over); the cycle's
         command, diagnostic and status frames are still sent, and the loop goes on."""
         self._out: CycleOutputs | None = None
+        self._tx_step = step_echo
         try:
             self._cycle(now_s, step_echo, t_start, stall_s)
         except Exception as exc:  # noqa: BLE001 - contained, counted and reported
@@ -206,7 +217,7 @@ class EcuApp:
 
     def _send(self, frames: Iterable[Frame]) -> None:
         for name, values in frames:
-            self.bus.send(self.packer.encode(name, values))
+            self.bus.send(self.packer.encode(name, values, step=self._tx_step))
 
     def _contain(self, exc: BaseException, now_s: float, where: str) -> None:
         """Count a caught exception, latch INTERNAL_ERROR, log it (traceback once per kind:
@@ -261,7 +272,9 @@ class EcuApp:
 
     def send_disengage(self, fault: FaultCode = FaultCode.SHUTDOWN) -> None:
         """Final frames on shutdown: commands disabled, status says why."""
-        self._send(carcontroller.disengage_frames(self.core.last_cmd[0], fault))
+        self._send(
+            carcontroller.disengage_frames(self.core.last_cmd[0], self._tx_step & 0xFF, fault)
+        )
 
     # ------------------------------------------------------------------ realtime
     def run_realtime(self, duration_s: float | None = None) -> None:
@@ -449,9 +462,13 @@ def build_app(
     overrides: Overrides | None = None,
     planner_mode: str | None = None,
     log: TextIO | None = None,
+    secoc_key: bytes | None = None,
 ) -> EcuApp:
     """The ECU process from its calibration files, the configuration resolved once."""
     vehicle = load_vehicle(vehicle_path)
     road = load_road(map_path)
     resolved = resolve_config(config, overrides, lockstep=mode is not RunMode.REALTIME)
-    return EcuApp(resolved, vehicle, road, bus, mode=mode, planner_mode=planner_mode, log=log)
+    return EcuApp(
+        resolved, vehicle, road, bus, mode=mode, planner_mode=planner_mode, log=log,
+        secoc_key=secoc_key,
+    )  # fmt: skip

@@ -90,4 +90,8 @@ driving:
   planner_lateral_margin: 0.95    # the speed planner plans to 95 % of it
   monitor_lateral_margin: 1.3     # monitor envelope >= 1.3 x the planner limit
 
+secoc:                            # docs/secoc.md
+  window_steps: 5                 # = the plant's command timeout (5 x 20 ms, DESIGN.md §7):
+                                  # an older command is not used by the actuators anyway
+
 spoofed_frames_to_fault: 3
