@@ -8,6 +8,7 @@ rest as parsed; this module validates the bench's two groups (errors name the do
       injector:                       # a separate node on the bus (hil_tests/injector.py)
         floods: [{kind: unknown_ids, from_s: 4.0, until_s: 8.0, load_fraction: 1.0}]
         spoof: [{messages: [ADAS_SteerCmd], from_s: 5.0}]
+        forge_sync: [{at_s: 5.0, step_offset: 50}]   # a forged SIM_Sync (docs/secoc.md)
       process:                        # done by the runner on the ECU process it started
         - {kind: stall, at_s: 5.0, duration_s: 0.3}       # SIGSTOP, SIGCONT after 0.3 s
         - {kind: kill_restart, at_s: 5.0, duration_s: 0.5}  # kill -9, restart 0.5 s later
@@ -33,6 +34,7 @@ __all__ = [
     "InjectorSection",
     "ProcessFault",
     "SpoofSpec",
+    "SyncForgery",
     "bench_faults",
 ]
 
@@ -64,6 +66,9 @@ class SpoofSpec:
     period_s: float = field(default=0.02, metadata=rng(ge=0.001, le=1.0))
     values: dict[str, float] = field(default_factory=dict)
     """Signal values (SI) of the spoofed frames; missing ones are 0 (e.g. enable = 0)."""
+    follow: bool = False
+    """An E2E-aware attacker (issue #23): each spoofed frame continues the ECU's own frames of
+    its ID, one alive counter ahead of the newest one on the bus and with its ``StepEcho``."""
 
     def validate(self) -> None:
         check_messages(self.messages, (ECU_NODE,), "sent by the ECU")
@@ -72,13 +77,25 @@ class SpoofSpec:
 
 
 @dataclass(frozen=True)
+class SyncForgery:
+    """A forged lockstep ``SIM_Sync`` (issue #23): ``count`` frames at ``at_s``, each with the
+    newest real step plus ``step_offset``, E2E-correct (continuing the plant's alive counter)
+    but without the SecOC key (docs/secoc.md)."""
+
+    at_s: float = field(metadata=rng(ge=0))
+    step_offset: int = field(metadata=rng(ge=-1000, le=1000))
+    count: int = field(default=1, metadata=rng(ge=1, le=1000))
+
+
+@dataclass(frozen=True)
 class InjectorSection:
     floods: list[FloodSpec] = field(default_factory=list)
     spoof: list[SpoofSpec] = field(default_factory=list)
+    forge_sync: list[SyncForgery] = field(default_factory=list)
 
     @property
     def needed(self) -> bool:
-        return bool(self.floods or self.spoof)
+        return bool(self.floods or self.spoof or self.forge_sync)
 
 
 @dataclass(frozen=True)

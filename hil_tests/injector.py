@@ -11,7 +11,11 @@ plant's simulated time (the newest ``SIM_Sync`` step it has seen):
   frame length, :mod:`dbc.busload`); frames are paced on the monotonic clock in 1 ms slices;
 * a **spoof** sends the ECU's own command messages, E2E-correct with the injector's own alive
   counters, every ``period_s`` of simulated time (a stock ECU still transmitting, in
-  openpilot's terms); paced on simulated time, it runs in lockstep as in realtime.
+  openpilot's terms); paced on simulated time, it runs in lockstep as in realtime. With
+  ``follow`` each spoofed frame continues the ECU's own frames of its ID (alive counter one
+  ahead, the same ``StepEcho``), an E2E-aware attacker;
+* a **forged sync** (``forge_sync``) sends ``SIM_Sync`` frames with the newest real step plus
+  an offset, E2E-correct, without the SecOC key (docs/secoc.md): the injector never has it.
 
 It stops at the plant's last frame (``SIM_Status.ScenarioEnd``), on SIGTERM/SIGINT or after
 ``--max-duration``, and prints what it sent as one JSON line (also to ``--stats-file``): the
@@ -33,7 +37,7 @@ import can
 from dbc.bus.spec import DEFAULT_BUS_SPEC, BusSpecError, open_bus
 from dbc.busload import BITRATE_BPS, bus_load, worst_case_frame_bits
 from dbc.cli_util import ignore_late_stop_signals
-from dbc.codec import CanDatabase, FramePacker
+from dbc.codec import COUNTER_MODULO, CanDatabase, FramePacker, e2e_crc
 from ecu.calib.loader import ConfigError
 from hil_tests.faults_schema import FloodSpec, InjectorSection, bench_faults
 from plant_sim.scenario import load_scenario
@@ -79,6 +83,11 @@ class Injector:
         self._flood_start: list[float | None] = [None for _ in section.floods]
         self._flood_sent = [0 for _ in section.floods]
         self._spoof_next: list[float | None] = [None for _ in section.spoof]
+        self._last_data: dict[int, bytes] = {}
+        """The newest frame on the bus per spoofed or forged ID (``follow``, ``forge_sync``)."""
+        self._watch = {database.specs[n].frame_id for sp in section.spoof for n in sp.messages}
+        self._watch.add(self.sync_id)
+        self._forged = [False for _ in section.forge_sync]
 
     def stop(self) -> None:
         self._stop = True
@@ -87,6 +96,8 @@ class Injector:
         """Take the newest simulated time from the queued frames (never waits)."""
         while (msg := self.bus.recv(timeout=0.0)) is not None:
             fid = msg.arbitration_id
+            if fid in self._watch and len(msg.data) == 8:
+                self._last_data[fid] = bytes(msg.data)
             if fid == self.sync_id and len(msg.data) == 8:
                 step = int.from_bytes(bytes(msg.data[2:6]), "little")
                 self.sim_time_s = step * self.step_s
@@ -125,7 +136,40 @@ class Injector:
                 continue
             self._spoof_next[i] = (nxt if nxt is not None else t_sim) + sp.period_s
             for name in sp.messages:
-                self._send(self.packer.encode(name, dict(sp.values)), f"spoof_{name}")
+                frame = self.packer.encode(name, dict(sp.values))
+                if sp.follow:
+                    frame = self._continue(name, frame)
+                self._send(frame, f"spoof_{name}")
+
+    def _continue(self, name: str, frame: can.Message) -> can.Message:
+        """``frame`` as the next frame of the real sender of its ID: its alive counter one
+        ahead of the newest frame of that ID on the bus (and its StepEcho), CRC recomputed."""
+        spec = self.db.specs[name]
+        data = bytearray(frame.data)
+        last = self._last_data.get(spec.frame_id)
+        if last is not None:
+            data[1] = (data[1] & 0xF0) | (((last[1] & 0x0F) + 1) % COUNTER_MODULO)
+            if "StepEcho" in spec.signals:
+                msg = self.db.db.get_message_by_name(name)
+                sig = msg.get_signal_by_name("StepEcho")
+                mask = ((1 << sig.length) - 1) << sig.start
+                word = int.from_bytes(bytes(data), "little") & ~mask
+                word |= int.from_bytes(last, "little") & mask
+                data[:] = word.to_bytes(8, "little")
+        data[0] = e2e_crc(data, spec.data_id)
+        return can.Message(arbitration_id=spec.frame_id, data=bytes(data), is_extended_id=False)
+
+    def _forge_syncs(self, t_sim: float) -> None:
+        for i, fs in enumerate(self.section.forge_sync):
+            if self._forged[i] or t_sim + 1e-9 < fs.at_s:
+                continue
+            self._forged[i] = True
+            step = round(t_sim / self.step_s) + fs.step_offset
+            for _ in range(fs.count):
+                frame = self.packer.encode("SIM_Sync", {"Mode": 1, "Step": max(step, 0)})
+                frame = self._continue("SIM_Sync", frame)
+                self._send(frame, "forged_SIM_Sync")
+                self._last_data[self.sync_id] = bytes(frame.data)
 
     def run(self, max_duration_s: float) -> None:
         end = time.monotonic() + max_duration_s
@@ -135,6 +179,7 @@ class Injector:
             if self.sim_time_s is not None:
                 self._floods(now, self.sim_time_s)
                 self._spoofs(self.sim_time_s)
+                self._forge_syncs(self.sim_time_s)
             time.sleep(SLICE_S)
 
     def report(self) -> dict[str, object]:

@@ -29,6 +29,7 @@ from dbc.benchclock import BenchClock
 from dbc.codec import CanDatabase, FrameParser
 from dbc.enums import ControllerState, FaultCode, SyncMode, TacticalState
 from dbc.log.reader import LogLineError, iter_log, open_log
+from dbc.secoc import SecOcReceiver, load_key
 from ecu.calib.road import ReferencePath, Road
 from hil_tests.platform_monitor import Stall
 
@@ -84,10 +85,25 @@ class RunLog:
         return self.series.get(name) or Series(np.zeros(0), {})
 
 
-def read_run_log(path: str | Path, database: CanDatabase | None = None) -> RunLog:
-    """Decode the messages the KPIs use; scan every frame for E2E errors."""
+KEY_FILE_NAME = "secoc.key"
+"""The run's SecOC key beside its log (written by the HIL runner, docs/secoc.md)."""
+
+
+def key_beside(log: str | Path) -> bytes | None:
+    """The SecOC key of the run whose log is ``log`` (``secoc.key`` beside it), if any."""
+    path = Path(log).parent / KEY_FILE_NAME
+    return load_key(path) if path.exists() else None
+
+
+def read_run_log(
+    path: str | Path, database: CanDatabase | None = None, key: bytes | None = None
+) -> RunLog:
+    """Decode the messages the KPIs use; scan every frame for E2E errors. With the run's SecOC
+    ``key`` (docs/secoc.md) secured frames are verified too: a frame on the ECU's command IDs
+    that fails authentication (another node's) is an E2E error and never judged as the
+    ECU's."""
     db = database or CanDatabase()
-    checker = FrameParser(db)
+    checker = FrameParser(db, secoc=SecOcReceiver(db.db, key) if key is not None else None)
     rows: dict[str, list[tuple[float, tuple[float, ...]]]] = {k: [] for k in _SERIES}
     traffic_rows: dict[int, list[tuple[float, tuple[float, ...]]]] = {}
     diag_rows: dict[str, list[tuple[float, float]]] = {}
@@ -135,10 +151,14 @@ def read_run_log(path: str | Path, database: CanDatabase | None = None) -> RunLo
                         add(n, st if lockstep else ts, vals)
                     before_sync.clear()
                 continue
-            if lockstep is None:
-                before_sync.append((name, f.timestamp, sim_t, v))
-                continue
-            add(name, sim_t if lockstep else f.timestamp, v)
+            for p in (checked, *checked.authenticated):  # a SecOC carrier brings its partners
+                pname = ids.get(db.specs[p.name].frame_id)
+                if pname is None:
+                    continue
+                if lockstep is None:
+                    before_sync.append((pname, f.timestamp, sim_t, p.values))
+                    continue
+                add(pname, sim_t if lockstep else f.timestamp, p.values)
     for n, ts, _, vals in before_sync:  # a log without any sync frame: its own stamps
         add(n, ts, vals)
     series = {}

@@ -35,7 +35,7 @@ from typing import Literal
 from dbc.bus.spec import DEFAULT_BUS_SPEC, BusSpecError, open_bus, parse_bus_spec
 from dbc.codec import CanDatabase, FrameParser
 from dbc.enums import ControllerState, TacticalState
-from dbc.secoc import KEY_ENV, write_random_key
+from dbc.secoc import KEY_ENV, require_key, write_random_key
 from ecu.calib.bundled import resource_dir
 from ecu.calib.control_config import ControlConfig
 from ecu.calib.ecu_config import EcuConfig
@@ -54,7 +54,14 @@ from hil_tests.checks import (
     windowed_kpis,
 )
 from hil_tests.faults_schema import ProcessFault, bench_faults
-from hil_tests.kpi import Geometry, bench_disturbances, compute_kpis, read_run_log
+from hil_tests.kpi import (
+    KEY_FILE_NAME,
+    Geometry,
+    bench_disturbances,
+    compute_kpis,
+    key_beside,
+    read_run_log,
+)
 from hil_tests.platform_monitor import STALL_FILES, read_stalls, stalls_of_run
 from plant_sim.scenario import Scenario, check_against_map, load_scenario
 
@@ -378,11 +385,16 @@ def run_scenario(
     for f in (logger_stats, injector_stats, *out_dir.glob(STALL_FILES)):
         f.unlink(missing_ok=True)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    # SecOC (docs/secoc.md): the ECU, the plant and the logger share a key, a fresh random one
-    # per run in the run's folder unless the caller names one (the replay reference's test
-    # key); the injector, an attacker, never gets it
-    if not env.get(KEY_ENV):
-        env[KEY_ENV] = str(write_random_key(out_dir / "secoc.key"))
+    # SecOC (docs/secoc.md): the ECU, the plant, the logger and the judge share a key, a fresh
+    # random one per run in the run's folder (``secoc.key`` beside the log) unless the caller
+    # names one (the replay reference's test key); the injector, an attacker, never gets it
+    key_file = out_dir / KEY_FILE_NAME
+    if env.get(KEY_ENV):
+        key_file.unlink(missing_ok=True)
+        key_file.write_text(require_key(None, env).hex() + "\n", encoding="ascii")
+    else:
+        write_random_key(key_file)
+    env[KEY_ENV] = str(key_file)
     attacker_env = {k: v for k, v in env.items() if k != KEY_ENV}
     procs: dict[str, subprocess.Popen] = {}
     files = {name: (out_dir / f"{name}.out").open("w") for name in ("logger", "ecu", "plant")}
@@ -759,7 +771,7 @@ def judge_log(
     path = scenario_path(str(scenario))
     sc = load_scenario(path)
     _, checks = scenario_sections(path, sc)
-    run = read_run_log(log)
+    run = read_run_log(log, key=key_beside(log))
     stalls = stalls_of_run(log, platform_stalls)
     return {
         "scenario": sc.name,
@@ -874,7 +886,7 @@ def _platform_summary(out_dir: Path) -> dict[str, object]:
 
 
 def build_report(sc, path, log, mode, wall_s, codes, checks) -> dict:
-    run = read_run_log(log)
+    run = read_run_log(log, key=key_beside(log))
     try:
         stalls, stalls_error = stalls_of_run(log), None
     except ValueError as exc:  # a damaged witness file: every miss stays the ECU's
