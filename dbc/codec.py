@@ -471,7 +471,9 @@ class FrameParser:
                 self.spoofed[self.database.by_id[fid].name] += 1
             return
         v = self.secoc.verify(name, data)
-        for fid, _ in v.dropped:
+        # at the sender itself nothing waits for a carrier of its own: what this one did not
+        # authenticate was sent by another node
+        for fid, _ in (*v.dropped, *self.secoc.discard_pending()):
             self.spoofed[self.database.by_id[fid].name] += 1
         if v.reject is not None:
             self.spoofed[name] += 1

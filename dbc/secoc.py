@@ -252,6 +252,10 @@ class SecOcReceiver:
         self._last_step: int | None = None
         self._seen_counters: set[int] = set()
 
+    def _mac_ok(self, parts: list[tuple[int, bytes]], fv: int, bits: int, mac: int) -> bool:
+        """The one MAC comparison (the mutation tests replace it)."""
+        return truncated_mac(self.key, parts, fv, bits) == mac
+
     def offer_partner(self, frame_id: int, data: bytes) -> Verified:
         """An authentic PDU (E2E-valid) waits for its carrier; the oldest is dropped beyond
         ``pending_max``."""
@@ -260,6 +264,13 @@ class SecOcReceiver:
         while len(self._pending) > self._pending_max:
             dropped.append(self._pending.popleft())
         return Verified(None, dropped=tuple(dropped))
+
+    def discard_pending(self) -> tuple[tuple[int, bytes], ...]:
+        """Drop every authentic PDU still waiting (a node checking its own IDs: whatever the
+        next carrier did not authenticate came from someone else)."""
+        out = tuple(self._pending)
+        self._pending.clear()
+        return out
 
     def verify(self, name: str, data: bytes) -> Verified:
         """Verify a carrier (E2E-valid): MAC first, then freshness; the state changes only
@@ -271,7 +282,7 @@ class SecOcReceiver:
         own = (lay.ids[name], _zero_mac(data, mac_field))
         if sp.freshness == "step":
             step = lay.step[name].get(data)
-            if truncated_mac(self.key, [own], step, sp.mac_bits) != mac:
+            if not self._mac_ok([own], step, sp.mac_bits, mac):
                 return Verified(AuthReject.MAC)
             if self._last_sync is not None and step <= self._last_sync:
                 return Verified(AuthReject.FRESHNESS)
@@ -289,7 +300,7 @@ class SecOcReceiver:
         match = None
         for i in range(len(self._pending) - 1, -1, -1):
             fid, pdata = self._pending[i]
-            if fid in pid and truncated_mac(self.key, [(fid, pdata), own], fv, sp.mac_bits) == mac:
+            if fid in pid and self._mac_ok([(fid, pdata), own], fv, sp.mac_bits, mac):
                 match = i
                 break
         if match is None:
