@@ -286,3 +286,35 @@ def test_key_files(tmp_path):
     rnd = write_random_key(tmp_path / "run.key")
     assert len(load_key(rnd)) == 16 and load_key(rnd) != TEST_KEY
     assert rnd.stat().st_mode & 0o077 == 0
+
+
+# ---------------------------------------------------------------------------- canlog e2e
+def test_canlog_e2e_reports_mac_failures_only_with_the_key(tmp_path, capsys):
+    from dbc.bus.logger import format_candump_line
+    from dbc.log.canlog import main as canlog
+
+    plant, ecu, attacker = FramePacker(DB, TEST_KEY), FramePacker(DB, TEST_KEY), FramePacker(DB)
+    lines = []
+    for step in range(20):
+        frames = [plant.encode("SIM_Sync", {"Mode": 1, "Step": step}), *bundle(ecu, step)]
+        if step >= 10:  # a keyless node continues with the ECU's IDs
+            frames += bundle(attacker, step)
+        lines += [format_candump_line(1.7e9 + step * 0.02, "vcan0", f) for f in frames]
+    log = tmp_path / "run.log"
+    log.write_text("\n".join(lines) + "\n")
+    key = tmp_path / "secoc.key"
+    key.write_text(TEST_KEY.hex())
+    assert canlog(["e2e", str(log), "--json", "--secoc-key", str(key)]) == 1
+    rows = {
+        r["label"]: r
+        for r in __import__("json").loads(capsys.readouterr().out)["interfaces"][0]["messages"]
+    }
+    assert rows["ADAS_SteerCmd"]["auth"] == 10 and rows["ADAS_SteerCmd"]["accepted"] == 20
+    # a forged torque frame is given up when a later authentic bundle arrives: the last one,
+    # still waiting when the log ends, is neither accepted nor an error
+    assert rows["ADAS_TorqueCmd"]["auth"] == 9 and rows["ADAS_TorqueCmd"]["accepted"] == 20
+    assert rows["ADAS_TorqueCmd"]["frames"] == 30
+    assert rows["SIM_Sync"]["accepted"] == 20
+    assert canlog(["e2e", str(log), "--json"]) == 1  # without the key: E2E only, still works
+    plain = __import__("json").loads(capsys.readouterr().out)["interfaces"][0]["messages"]
+    assert all(r["auth"] == 0 for r in plain)

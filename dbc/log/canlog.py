@@ -49,6 +49,7 @@ from dbc.log.e2e import E2EReport, E2EScanner
 from dbc.log.reader import LogFormatError, LogFrame, LogLineError, LogReader, time_window
 from dbc.log.series import SeriesCollector, parse_signal_ref
 from dbc.log.stats import LogStats, PeriodStats, StatsReport
+from dbc.secoc import SecOcKeyError, load_key
 
 #: Bad lines printed one by one before only the total is reported.
 MAX_ERRORS_SHOWN = 100
@@ -464,7 +465,7 @@ def stats_main(args: list[str]) -> int:
 
 def format_e2e(report: E2EReport) -> str:
     lines = []
-    cols = ("repeated", "skipped", "crc", "length", "range", "malformed")
+    cols = ("repeated", "skipped", "crc", "length", "range", "malformed", "auth", "fresh")
     for ifc in report.interfaces:
         lines.append(f"{ifc.iface}: {ifc.errors} errors")
         lines.append(
@@ -475,7 +476,8 @@ def format_e2e(report: E2EReport) -> str:
         for r in ifc.rows.values():
             if r.unknown_id:
                 continue
-            vals = (r.counter_repeated, r.counter_skipped, r.crc, r.length, r.range, r.malformed)
+            vals = (r.counter_repeated, r.counter_skipped, r.crc, r.length, r.range, r.malformed,
+                    r.auth, r.freshness)  # fmt: skip
             first = "" if r.first_error_line is None else f"  line {r.first_error_line}"
             lines.append(
                 f"  {r.label:<18} {r.frames:>8} {r.accepted:>8} "
@@ -516,11 +518,21 @@ def e2e_main(args: list[str]) -> int:
     )
     _common(p)
     p.add_argument("--json", action="store_true", help="JSON on stdout")
+    p.add_argument(
+        "--secoc-key", type=Path, default=None,
+        help="the run's SecOC key file (hil run: secoc.key beside the log): also verify the "
+        "MAC and freshness of SIM_Sync and the ECU's commands (docs/secoc.md)",
+    )  # fmt: skip
     ns = p.parse_args(args)
     db = _load_db(p.prog, ns.dbc)
     if db is None:
         return 2
-    scanner = E2EScanner(db)
+    try:
+        key = load_key(ns.secoc_key) if ns.secoc_key is not None else None
+    except SecOcKeyError as exc:
+        print(f"{p.prog}: {exc}", file=sys.stderr)
+        return 2
+    scanner = E2EScanner(db, key=key)
     run = _Run(p.prog, ns)
     if not run.open():
         return 2

@@ -1,5 +1,6 @@
 """E2E scan of a log: counter/CRC/length/range rejections per ID, counted by
-:class:`dbc.codec.FrameParser` itself (:class:`E2EScanner`)."""
+:class:`dbc.codec.FrameParser` itself (:class:`E2EScanner`); given the run's SecOC key, also
+MAC and freshness failures of the secured frames (docs/secoc.md)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from dataclasses import asdict, dataclass, field
 
 from dbc.codec import CanDatabase, FrameParser, Reject
 from dbc.log.reader import LogFrame
+from dbc.secoc import SecOcReceiver
 
 
 @dataclass
@@ -24,6 +26,10 @@ class E2ERow:
     range: int = 0
     malformed: int = 0
     unknown_id: int = 0
+    auth: int = 0
+    """SecOC MAC failures (only with the key)."""
+    freshness: int = 0
+    """SecOC stale or reused freshness values (only with the key)."""
     first_error_line: int | None = None
 
     def by_reason(self) -> dict[Reject, int]:
@@ -34,6 +40,8 @@ class E2ERow:
             Reject.RANGE: self.range,
             Reject.MALFORMED: self.malformed,
             Reject.UNKNOWN_ID: self.unknown_id,
+            Reject.AUTH: self.auth,
+            Reject.FRESHNESS: self.freshness,
         }
 
     @property
@@ -110,6 +118,8 @@ _REASON_FIELD = {
     Reject.RANGE: "range",
     Reject.MALFORMED: "malformed",
     Reject.UNKNOWN_ID: "unknown_id",
+    Reject.AUTH: "auth",
+    Reject.FRESHNESS: "freshness",
 }
 
 
@@ -120,8 +130,13 @@ class E2EScanner:
     tells a repeated counter (same value as the last frame that passed CRC and length) from a
     skipped one, which the parser counts together as ``Reject.COUNTER``."""
 
-    def __init__(self, database: CanDatabase, max_unknown_ids: int = 10_000) -> None:
+    def __init__(
+        self, database: CanDatabase, max_unknown_ids: int = 10_000, key: bytes | None = None
+    ) -> None:
         self.database = database
+        self.key = key
+        """The run's SecOC key: secured frames are verified (a frame waiting for its
+        authenticator counts as accepted with it, one never authenticated as ``auth``)."""
         self.max_unknown_ids = max_unknown_ids
         """Unknown IDs given a row each per interface; the rest share :data:`UNTRACKED_LABEL`."""
         self._parsers: dict[str, FrameParser] = {}
@@ -138,22 +153,30 @@ class E2EScanner:
         bus = self._ifaces.get(f.iface)
         if bus is None:
             bus = self._ifaces[f.iface] = E2EInterface(f.iface)
-            self._parsers[f.iface] = FrameParser(self.database)
+            secoc = SecOcReceiver(self.database.db, self.key) if self.key is not None else None
+            self._parsers[f.iface] = FrameParser(self.database, secoc=secoc)
         if f.is_error:
             bus.error_frames += 1
             if bus.first_error_frame_line is None:
                 bus.first_error_frame_line = f.line_no
             return
-        decoded = self._parsers[f.iface].decode(f.to_message())
+        parser = self._parsers[f.iface]
+        decoded = parser.decode(f.to_message())
         if decoded is not None:
             row = bus.rows.get(decoded.name)
             if row is None:
                 row = bus.rows[decoded.name] = E2ERow(decoded.name)
             row.frames += 1
             row.accepted += 1
+            for p in decoded.authenticated:  # counted as frames when they came
+                bus.rows[p.name].accepted += 1
             self._last_counter[(f.iface, f.frame_id)] = decoded.counter
             return
-        label, reason = self._parsers[f.iface].last_reject  # type: ignore[misc]
+        if parser.last_reject is None:  # a secured PDU waiting for its authenticator
+            name = self.database.by_id[f.frame_id].name
+            bus.rows.setdefault(name, E2ERow(name)).frames += 1
+            return
+        label, reason = parser.last_reject
         if reason is Reject.UNKNOWN_ID:
             label = f"0x{f.frame_id:08X}" if f.is_extended else f"0x{f.frame_id:03X}"
             if label not in bus.rows and bus.unknown_rows >= self.max_unknown_ids:
@@ -193,6 +216,10 @@ class E2EScanner:
     ) -> E2EReport:
         ifaces = []
         for name, bus in self._ifaces.items():
+            # a secured PDU its carrier never authenticated is a MAC failure the parser counts
+            # without a frame to blame (it is given up when a later one is authenticated)
+            for label, row in bus.rows.items():
+                row.auth = self._parsers[name].rejected[(label, Reject.AUTH)]
             rows = dict(sorted(bus.rows.items(), key=lambda kv: (kv[1].unknown_id > 0, kv[0])))
             ifaces.append(
                 E2EInterface(
