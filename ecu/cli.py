@@ -32,7 +32,7 @@ from dbc.cli_util import (  # noqa: E402
     parse_cli,
     report_option_errors,
 )
-from dbc.secoc import KEY_ENV, require_key  # noqa: E402
+from dbc.secoc import KEY_ENV, SecOcKeyError, require_key  # noqa: E402
 from ecu.calib.bundled import default_vehicle_file  # noqa: E402
 
 if TYPE_CHECKING:
@@ -207,7 +207,6 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         cfg, calib_dir = _calibration(args)  # the --set copies are kept until the ECU exits
-        key = require_key(args.secoc_key)
         bus, out_file = _open(args)
     except (ConfigError, BusSpecError, ValueError) as exc:
         print(f"ecu: {exc}", file=sys.stderr)
@@ -215,6 +214,15 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         what = args.out if args.out is not None else args.replay
         print(f"ecu: cannot open {exc.filename or what}: {exc.strerror}", file=sys.stderr)
+        return 2
+    try:
+        # after the bus and the log, so that a bad one is reported as itself
+        key = require_key(args.secoc_key)
+    except SecOcKeyError as exc:
+        print(f"ecu: {exc}", file=sys.stderr)
+        bus.shutdown()
+        if out_file is not None:
+            out_file.close()
         return 2
     try:
         app = build_app(

@@ -75,14 +75,19 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         sim = Simulation.from_scenario(args.scenario)
-        key = require_key(args.secoc_key)
-    except (ConfigError, SecOcKeyError) as exc:
+    except ConfigError as exc:
         print(f"plant-sim: {exc}", file=sys.stderr)
         return 2
     try:
         bus = open_bus(args.bus)
     except BusSpecError as exc:
         print(f"plant-sim: {exc}", file=sys.stderr)
+        return 2
+    try:
+        key = require_key(args.secoc_key)  # after the scenario and the bus: each as itself
+    except SecOcKeyError as exc:
+        print(f"plant-sim: {exc}", file=sys.stderr)
+        bus.shutdown()
         return 2
     node = PlantNode(
         sim, bus, mode=args.mode, duration_s=args.duration,

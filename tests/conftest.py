@@ -26,6 +26,24 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "dev"))
 VENV_BIN = Path(sys.executable).parent
 
 
+@pytest.fixture(scope="session", autouse=True)
+def secoc_test_key(tmp_path_factory):
+    """The processes the tests start are provisioned as the bench does it (docs/secoc.md), with
+    the documented unit-test key (``dbc.secoc.TEST_KEY``) in ``CAO_SECOC_KEY_FILE``; a test
+    of a missing key removes it."""
+    from dbc.secoc import KEY_ENV, TEST_KEY
+
+    path = tmp_path_factory.mktemp("secoc") / "test.key"
+    path.write_text(TEST_KEY.hex() + "\n", encoding="ascii")
+    old = os.environ.get(KEY_ENV)
+    os.environ[KEY_ENV] = str(path)
+    yield path
+    if old is None:
+        os.environ.pop(KEY_ENV, None)
+    else:
+        os.environ[KEY_ENV] = old
+
+
 @pytest.fixture(scope="session")
 def database():
     from dbc.codec import CanDatabase

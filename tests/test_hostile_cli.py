@@ -143,6 +143,21 @@ ROWS = [
 ]  # fmt: skip
 
 
+@pytest.mark.parametrize("name", ["ecu", "plant-sim"])
+def test_no_secoc_key_gives_one_line_and_exit_2(name, monkeypatch, capsys):
+    """ecu and plant-sim never run unauthenticated (docs/secoc.md)."""
+    from dbc.secoc import KEY_ENV
+
+    monkeypatch.delenv(KEY_ENV, raising=False)
+    args = [*ECU, "--bus", "virtual"] if name == "ecu" else ["--scenario", str(T4_FILE),
+                                                             "--bus", "virtual"]  # fmt: skip
+    assert _main(name)(args) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0] == (
+        f"{name}: no SecOC key: give --secoc-key FILE or set {KEY_ENV} (docs/secoc.md)"
+    ), lines
+
+
 def _argv(args: list[str], inputs: dict[str, Path]) -> list[str]:
     return [a.format(**{k: str(v) for k, v in inputs.items()}) for a in args]
 
