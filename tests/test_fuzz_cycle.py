@@ -39,7 +39,7 @@ from dbc.codec import CanDatabase, FramePacker, FrameParser, e2e_crc
 from ecu.calib.ecu_config import load_ecu_config
 from ecu.calib.road import load_road
 from ecu.calib.vehicle import load_vehicle
-from ecu.core import EcuCore
+from ecu.core import DIAG_PAGES, EcuCore
 from ecu.runtime.app import EcuApp, RunMode
 from ecu.runtime.config import resolve_config
 from ecu.safety.monitor import OutputMonitor
@@ -390,10 +390,11 @@ START_CYCLES = 15
 @st.composite
 def implausible_runs(draw) -> tuple[bool, list[list[Frame]]]:
     """(engaged, cycles): every input nominal but LOC_Pose, which cannot be true in every
-    cycle, either once the ECU is engaged (5 to 9 cycles) or from start-up."""
+    cycle, either once the ECU is engaged (one ADAS_Diag page rotation to 4 cycles more, so
+    that the counter's page is sent within the run) or from start-up."""
     engaged = draw(st.booleans())
     warm = WARM_ENGAGED if engaged else 0
-    n = draw(st.integers(5, 9)) if engaged else START_CYCLES
+    n = draw(st.integers(len(DIAG_PAGES), len(DIAG_PAGES) + 4)) if engaged else START_CYCLES
     cycles = []
     for k in range(warm, warm + n):
         frames = [Frame(name, v) for name, v in nominal(k).items() if name != "LOC_Pose"]
@@ -416,7 +417,7 @@ def loc_violations(engaged: bool, cycles: list[list[Frame]]) -> list[str]:
                    "LOC_IMPLAUSIBLE")  # fmt: skip
     if out.implausible != len(cycles):
         bad.append(f"{out.implausible} implausible frames counted of {len(cycles)}")
-    page6 = [d for d in out.diag if int(d["DiagPage"]) == 6]  # every 7th cycle
+    page6 = [d for d in out.diag if int(d["DiagPage"]) == 6]  # once per page rotation
     if not page6 or not 0 < page6[-1]["RxImplausible"] <= out.implausible:
         bad.append(f"ADAS_Diag page 6 does not show the count: {page6[-1:]}")
     return bad
@@ -514,4 +515,6 @@ def test_a_raising_stage_is_contained_counted_and_reported(guarded, monkeypatch)
         assert FaultCode(int(statuses[0]["FaultCode"])) == FaultCode.INTERNAL_ERROR
         assert int(steer[0]["SteerReqEnable"]) == 0
     page6 = [d for d in out.diag if int(d["DiagPage"]) == 6]
-    assert [d["CycleExceptions"] for d in page6] == [7, 14]  # sent in cycles 6 and 13
+    # sent in the cycles whose page is 6 (cycles 6 and 14 of 8 pages): the count so far
+    want = [k + 1 for k in range(15) if DIAG_PAGES[k % len(DIAG_PAGES)] == 6]
+    assert [d["CycleExceptions"] for d in page6] == want

@@ -29,11 +29,11 @@ checks:
     - {onset_s: 5.0, controller_states: [FAULT], fault_code: SPOOFED_COMMAND, within_s: 0.12}
     - {onset_s: 5.0, plant_command_timeout: true, within_s: 0.2}
   diag_counters: {SpoofedFrames: {min: 3}, RxAuthErrors: {min: 3}}
-  e2e_errors: {max: 2000}        # two senders of one ID: the log sees its counters jump
+  e2e_errors: {max: 2000}        # the attacker's frames fail their MAC (judged with the key)
   ax_min_mps2: {min: -3.0}       # the gateway's safe stop: 2 m/s^2 (DESIGN.md §5)
   # a spoofed 90 deg executed even for one cycle would swing the car out of its lane
   lane_deviation_max_m: {max: 0.5}
   max_abs_yaw_rate_dps: {max: 3.0}
-  # no steer_within_monitor here: the log holds the attacker's 90 deg frames on the ECU's ID
-  # too, and a judge without the key cannot tell them apart (fault_spoof_steer_command and
-  # every other scenario judge the ECU's own steps)
+  # the judge verifies the log with the run's key (secoc.key beside it): the attacker's
+  # 90 deg frames fail authentication and are not judged as the ECU's commands
+  steer_within_monitor: true
