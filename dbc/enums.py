@@ -95,6 +95,8 @@ class DiagPage(IntEnum):
     MONITOR_LATERAL = 5
     MONITOR_TORQUE_GUARDS = 6
     MPC_AND_COURSE = 7
+    SECOC = 12
+    """SecOC verification failures (issue #23b, docs/secoc.md)."""
 
 
 class Gear(IntEnum):

@@ -26,6 +26,7 @@ from typing import Protocol
 
 import numpy as np
 
+from dbc.enums import DiagPage
 from ecu.calib.control_config import ControlConfig
 from ecu.calib.ecu_config import EcuConfig
 from ecu.calib.limits import Limits
@@ -69,7 +70,9 @@ MONITOR_LIMITS = (
     LimitFlag.TORQUE_RATE,
 )
 """The output-monitor limits counted per limit (``ADAS_Diag`` pages 4-6)."""
-DIAG_PAGES = 8
+DIAG_PAGES: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6, 7, 12)
+"""The ``ADAS_Diag`` pages in their rotation order, one per cycle (7: MPC and course, #16;
+12: SecOC, docs/secoc.md)."""
 STEER_REQUEST_MAX_RAD = math.radians(500.0)
 """``ADAS_SteerCmd.SteerWheelAngleReq``'s DBC range (a held angle sent in a fault cycle)."""
 CYCLE_STAGES = ("rx", "tactical", "planning", "control", "tx")
@@ -681,8 +684,8 @@ class EcuCore:
 
     def _next_diag_page(self) -> int:
         """This cycle's ``ADAS_Diag`` page (they rotate, one per cycle)."""
-        page = self._diag_page
-        self._diag_page = (page + 1) % DIAG_PAGES
+        page = DIAG_PAGES[self._diag_page]
+        self._diag_page = (self._diag_page + 1) % len(DIAG_PAGES)
         return page
 
     def counters(self, page: int | None = None) -> CoreCounters:
@@ -690,7 +693,7 @@ class EcuCore:
         ends the window of the MPC iteration maximum)."""
         st = self.stats
         iter_max = st.mpc_iterations_window_max
-        if page == DIAG_PAGES - 1:
+        if page == DiagPage.MPC_AND_COURSE:
             st.mpc_iterations_window_max = 0
         return CoreCounters(
             qp_failures=st.qp_failures,

@@ -58,6 +58,7 @@ from dbc.log.reader import (
 )
 from dbc.log.series import SeriesCollector, parse_signal_ref
 from dbc.log.stats import LogStats, PeriodStats, StatsReport
+from dbc.secoc import SecOcKeyError, load_key
 
 #: Bad lines printed one by one before only the total is reported.
 MAX_ERRORS_SHOWN = 100
@@ -491,7 +492,7 @@ def stats_main(args: list[str]) -> int:
 
 def format_e2e(report: E2EReport) -> str:
     lines = []
-    cols = ("repeated", "skipped", "crc", "length", "range", "malformed")
+    cols = ("repeated", "skipped", "crc", "length", "range", "malformed", "auth", "fresh")
     for ifc in report.interfaces:
         lines.append(f"{ifc.iface}: {ifc.errors} errors")
         lines.append(
@@ -502,7 +503,8 @@ def format_e2e(report: E2EReport) -> str:
         for r in ifc.rows.values():
             if r.unknown_id:
                 continue
-            vals = (r.counter_repeated, r.counter_skipped, r.crc, r.length, r.range, r.malformed)
+            vals = (r.counter_repeated, r.counter_skipped, r.crc, r.length, r.range, r.malformed,
+                    r.auth, r.freshness)  # fmt: skip
             first = "" if r.first_error_line is None else f"  line {r.first_error_line}"
             lines.append(
                 f"  {r.label:<18} {r.frames:>8} {r.accepted:>8} "
@@ -543,12 +545,23 @@ def e2e_main(args: list[str]) -> int:
     )
     _common(p)
     p.add_argument("--json", action="store_true", help="JSON on stdout")
+    p.add_argument(
+        "--secoc-key", type=Path, default=None,
+        help="the run's SecOC key file (hil run: secoc.key beside the log): also verify the "
+        "MAC and freshness of SIM_Sync and the ECU's commands (docs/secoc.md)",
+    )  # fmt: skip
     ns = p.parse_args(args)
     db = _load_db(p.prog, ns.dbc)
     if db is None:
         return 2
-    fast = BlockE2EScanner.of(db)
-    scanner: E2EScanner | BlockE2EScanner = E2EScanner(db) if fast is None else fast
+    try:
+        key = load_key(ns.secoc_key) if ns.secoc_key is not None else None
+    except SecOcKeyError as exc:
+        print(f"{p.prog}: {exc}", file=sys.stderr)
+        return 2
+    # the column-wise scanner where it applies; the per-frame one verifies SecOC MACs
+    fast = BlockE2EScanner.of(db) if key is None else None
+    scanner: E2EScanner | BlockE2EScanner = E2EScanner(db, key=key) if fast is None else fast
     run = _Run(p.prog, ns)
     if isinstance(scanner, BlockE2EScanner):
         if not run.open_blocks():
