@@ -94,6 +94,16 @@ class DiagPage(IntEnum):
     MONITOR_STEER = 4
     MONITOR_LATERAL = 5
     MONITOR_TORQUE_GUARDS = 6
+    COLLISION_MITIGATION = 8
+
+
+class AebState(IntEnum):
+    """``ADAS_Plan.AebState``: the collision-mitigation braking stage (issue #17)."""
+
+    OFF = 0
+    PARTIAL = 1
+    FULL = 2
+    HOLD = 3
 
 
 class Gear(IntEnum):
@@ -144,6 +154,7 @@ VALUE_TABLES: dict[type[IntEnum], tuple[tuple[str, str], ...]] = {
     FaultCode: (("ADAS_Status", "FaultCode"),),
     DiagPage: (("ADAS_Diag", "DiagPage"),),
     Gear: (("PCM_Powertrain", "Gear"),),
+    AebState: (("ADAS_Plan", "AebState"),),
     PosQuality: (("LOC_Pose", "PosQuality"),),
     RadarStatus: (("RADAR_Header", "RadarStatus"),),
     MeasState: (("RADAR_Object", "MeasState"),),
@@ -151,6 +162,7 @@ VALUE_TABLES: dict[type[IntEnum], tuple[tuple[str, str], ...]] = {
 
 __all__ = [
     "VALUE_TABLES",
+    "AebState",
     "CmdSource",
     "ControllerState",
     "DiagPage",

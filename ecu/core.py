@@ -33,12 +33,19 @@ from ecu.calib.road import Road
 from ecu.calib.vehicle import VehicleCalibration
 from ecu.control.acc import AccMpc, AccOutput
 from ecu.control.controller import Controller, ControlOutput, VehicleState
+from ecu.perception.tracker import Detection, HostPose, ObjectTracker, Track
 from ecu.planning.lane_change import LaneChangeProfile, plan_lane_change, plan_return
 from ecu.planning.path import RoadObstacle
 from ecu.planning.plan import Plan, PlanKind
 from ecu.planning.plan_points import POINT_COUNT, plan_points
 from ecu.planning.planner import ExternalSpeedProfile, Planner, PlanningRequest
-from ecu.safety.monitor import CLIPPING_FLAGS, CommandSource, LimitFlag
+from ecu.safety.collision_mitigation import (
+    AebState,
+    CmOutput,
+    CollisionMitigation,
+    PredictedPath,
+)
+from ecu.safety.monitor import CLIPPING_FLAGS, BrakeOverride, CommandSource, LimitFlag
 from ecu.safety.plausibility import projection
 from ecu.safety.supervision import ControllerState, FaultCode, SupervisionStatus, Supervisor
 from ecu.tactical.state_machine import (
@@ -67,7 +74,10 @@ MONITOR_LIMITS = (
     LimitFlag.TORQUE_RATE,
 )
 """The output-monitor limits counted per limit (``ADAS_Diag`` pages 4-6)."""
-DIAG_PAGES = 7
+DIAG_PAGES = (0, 1, 2, 3, 4, 5, 6, 8)
+"""The ``ADAS_Diag`` pages in their rotation order (page 8: collision mitigation, #17)."""
+RADAR_SENSOR_ID = 0
+"""The front radar's sensor id in the tracker (``tracking.sensors``)."""
 STEER_REQUEST_MAX_RAD = math.radians(500.0)
 """``ADAS_SteerCmd.SteerWheelAngleReq``'s DBC range (a held angle sent in a fault cycle)."""
 CYCLE_STAGES = ("rx", "tactical", "planning", "control", "tx")
@@ -135,6 +145,9 @@ class CarState:
     standstill: bool
     eps_fault: bool
     radar_tracks: tuple[RadarTrack, ...] = ()
+    radar_scan: int | None = None
+    """``RADAR_Header.ScanIndex`` of the scan of ``radar_tracks``: the radar sends every
+    50 ms, the ECU runs every 20 ms (None: unknown, every cycle counts as a new scan)."""
 
 
 @dataclass(frozen=True)
@@ -179,6 +192,8 @@ class PlanReport:
     target_speed_mps: float | None = None
     plan_age_s: float | None = None
     lead_gap_m: float | None = None
+    fcw: bool = False
+    aeb_state: AebState = AebState.OFF
 
 
 @dataclass(frozen=True)
@@ -214,6 +229,9 @@ class CoreCounters:
     """Per :data:`MONITOR_LIMITS`."""
     cycle_exceptions: int
     rx_timeouts: int
+    aeb_activations: int = 0
+    fcw_warnings: int = 0
+    track_count: int = 0
 
 
 @dataclass(frozen=True)
@@ -313,6 +331,8 @@ class _Cycle:
     decision: TacticalDecision | None = None
     out: ControlOutput | None = None
     tracks: tuple[RadarTrack, ...] = ()
+    radar_scan: int | None = None
+    cm: CmOutput | None = None
 
 
 class EcuCore:
@@ -348,6 +368,9 @@ class EcuCore:
         )
         self._plan_points_period_s = bus.plan_points_period_s
         self.stats = CoreStats()
+        obj = config.ecu.objects
+        self.tracker = ObjectTracker(config.ecu.tracking, obj.length_m, obj.width_m)
+        self.cm = CollisionMitigation(config.ecu.collision_mitigation, vehicle.gravity_mps2)
         self._init_state()
 
     def _init_state(self) -> None:
@@ -373,6 +396,10 @@ class EcuCore:
         self._acc_out: AccOutput | None = None
         self._acc_station = 0.0
         self._events: list[Event] = []
+        self.tracker.reset()
+        self.cm.reset()
+        self.tracks: list[Track] = []
+        self._last_scan: int | None = None
 
     # ------------------------------------------------------------------ events
     def emit(self, event: str, **fields: object) -> None:
@@ -434,7 +461,13 @@ class EcuCore:
         standstill = inputs.car.standstill
         status = sup.update(now_s, standstill)
         return _Cycle(
-            now_s, st, status, standstill, decision=self._decision, tracks=inputs.car.radar_tracks
+            now_s,
+            st,
+            status,
+            standstill,
+            decision=self._decision,
+            tracks=inputs.car.radar_tracks,
+            radar_scan=inputs.car.radar_scan,
         )
 
     def _vehicle_state(self, st: VehicleState | None) -> VehicleState | None:
@@ -452,7 +485,7 @@ class EcuCore:
         stage = self.stats.stage_s
         ctrl = c.sup.state
         c.pose = self._road_pose = self.road_pose(c.st)
-        c.objects = self.road_objects(c.st, c.pose[0], c.tracks)
+        c.objects = self._track_objects(c)
         c.decision = self._tactical_step(c)
         t_now = self.timer()
         stage["tactical"], t_mark = t_now - t_mark, t_now
@@ -498,9 +531,11 @@ class EcuCore:
             self.controller.monitor.reset(c.st.steer_wheel_angle_rad, 0.0)
         self.engaged = engaged
         latency_s = self.cfg.actuation_latency_s
+        c.cm = self._collision_mitigation(c, engaged)
         if engaged:
             plan = self._stop_plan(c.st, c.pose) if ctrl == ControllerState.SAFE_STOP else self.plan
-            out = self.controller.step(c.st, plan, latency_s=latency_s)
+            brake = self._brake_override(c.cm)
+            out = self.controller.step(c.st, plan, latency_s=latency_s, brake=brake)
             c.out = self._standstill_hold(out, c.st, c.decision, ctrl, c.standstill)
         elif self.plan is not None and ctrl == ControllerState.OFF:
             # shadow mode (as openpilot's controls run while disengaged): the MPC follows the
@@ -566,7 +601,7 @@ class EcuCore:
             status=status,
             diag_page=self._next_diag_page(),
             counters=self.counters(),
-            plan=self._plan_report(c.now_s, d),
+            plan=self._plan_report(c.now_s, d, c.cm),
             plan_points=self.plan_points(c.now_s),
             qp_solve_s=out.qp_solve_time_s if out is not None else 0.0,
             stage_mark_s=t_mark,
@@ -595,9 +630,13 @@ class EcuCore:
             )
             self._last_tactical = d.state
 
-    def _plan_report(self, now_s: float, d: TacticalDecision | None) -> PlanReport:
-        """The plan's target at the host's station, and the gap to the lead."""
+    def _plan_report(
+        self, now_s: float, d: TacticalDecision | None, cm: CmOutput | None = None
+    ) -> PlanReport:
+        """The plan's target at the host's station, the gap to the lead, FCW and AEB."""
         rep = PlanReport(target_lane=d.target_lane if d else 0)
+        if cm is not None:
+            rep = replace(rep, fcw=cm.fcw, aeb_state=cm.state)
         pose, plan = self._road_pose, self.plan
         if plan is not None and pose is not None:
             s = pose[0]
@@ -650,9 +689,9 @@ class EcuCore:
 
     def _next_diag_page(self) -> int:
         """This cycle's ``ADAS_Diag`` page (they rotate, one per cycle)."""
-        page = self._diag_page
-        self._diag_page = (page + 1) % DIAG_PAGES
-        return page
+        k = self._diag_page
+        self._diag_page = (k + 1) % len(DIAG_PAGES)
+        return DIAG_PAGES[k]
 
     def counters(self) -> CoreCounters:
         st = self.stats
@@ -665,6 +704,9 @@ class EcuCore:
             monitor_limits=tuple(st.monitor_limits[f] for f in MONITOR_LIMITS),
             cycle_exceptions=st.cycle_exceptions,
             rx_timeouts=sum(m.timeouts for m in self.supervisor.monitors.values()),
+            aeb_activations=self.cm.activations,
+            fcw_warnings=self.cm.warnings,
+            track_count=len(self.tracks),
         )
 
     def abandon(self, now_s: float, step: int | None = None) -> CycleOutputs:
@@ -695,6 +737,61 @@ class EcuCore:
             diag_page=self._next_diag_page(),
             counters=self.counters(),
             events=self.take_events(),
+        )
+
+    # ------------------------------------------------------------------ objects, AEB
+    def _track_objects(self, c: _Cycle) -> list[RoadObject]:
+        """Radar objects -> tracks (coasting over dropouts and the minimum range) -> the
+        tactical layer's objects."""
+        assert c.st is not None and c.pose is not None
+        s, L, _ = c.pose
+        new_scan = c.radar_scan is None or c.radar_scan != self._last_scan
+        self._last_scan = c.radar_scan
+        dets = [
+            Detection(RADAR_SENSOR_ID, o.track_id, o.station_m, o.offset_m, o.speed_mps)
+            for o in self.road_objects(c.st, s, c.tracks)
+        ]
+        self.tracks = self.tracker.step(c.now_s, self._host_pose(c), dets, new_scan=new_scan)
+        return [
+            RoadObject(t.track_id, t.station_m, t.offset_m, t.speed_mps, t.length_m)
+            for t in self.tracks
+        ]
+
+    def _host_pose(self, c: _Cycle) -> HostPose:
+        assert c.st is not None and c.pose is not None
+        s, L, _ = c.pose
+        return HostPose(s, L, max(c.st.speed_long_mps, 0.0), self.front_bumper_dx_m,
+                        self.vehicle.chassis.width_m)  # fmt: skip
+
+    def _collision_mitigation(self, c: _Cycle, engaged: bool) -> CmOutput:
+        """FCW/AEB on the tracks in the predicted path (the plan's offsets)."""
+        assert c.st is not None and c.pose is not None
+        s, L, _ = c.pose
+        host = self._host_pose(c)
+        plan = self.plan
+        path = PredictedPath(plan.station_m, plan.offset_m) if plan and plan.valid else None
+        before = self.cm.state
+        out = self.cm.step(
+            c.now_s, host, self.tracks, path, float(self.road.friction(s)), armed=engaged
+        )
+        if out.state != before:
+            th = out.threat
+            ttc = round(th.ttc_s, 2) if th and math.isfinite(th.ttc_s) else None
+            a_req = round(th.required_decel_mps2, 2) if th else None
+            track = th.track_id if th else None
+            self.emit("aeb_state", t=round(c.now_s, 3), state=out.state.name, track=track,
+                      ttc_s=ttc, required_decel_mps2=a_req)  # fmt: skip
+        return out
+
+    def _brake_override(self, cm: CmOutput | None) -> BrakeOverride | None:
+        """The AEB's deceleration request as wheel torque for the monitor (m a r)."""
+        if cm is None or not cm.braking:
+            return None
+        v = self.vehicle
+        torque = -v.chassis.mass_kg * cm.decel_mps2 * v.wheels.effective_radius_m
+        floor = -v.brakes.max_total_torque_nm
+        return BrakeOverride(
+            max(torque, floor), floor, self.cfg.ecu.collision_mitigation.brake_rate_nmps
         )
 
     # ------------------------------------------------------------------ road frame

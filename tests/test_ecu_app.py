@@ -23,6 +23,7 @@ from dbc.codec import CanDatabase, FramePacker, FrameParser, e2e_crc
 from ecu.calib.ecu_config import load_ecu_config
 from ecu.calib.road import load_road
 from ecu.calib.vehicle import load_vehicle
+from ecu.core import DIAG_PAGES
 from ecu.io.carcontroller import MONITOR_LIMIT_SIGNALS
 from ecu.runtime.app import EcuApp, RunMode
 from ecu.runtime.config import resolve_config
@@ -270,7 +271,9 @@ def test_diag_pages_rotate_through_all_seven(rig):
     limits = {name: by_flag[flag] for name, flag in MONITOR_LIMIT_SIGNALS.items()}
     run(15)
     diag = [v for _, name, v in run.frames if name == "ADAS_Diag"]
-    assert [int(v["DiagPage"]) for v in diag] == [k % 7 for k in range(15)]
+    assert [int(v["DiagPage"]) for v in diag] == [
+        DIAG_PAGES[k % len(DIAG_PAGES)] for k in range(15)
+    ]
     last = {int(v["DiagPage"]): v for v in diag}
     assert last[4]["MonitorInterventions"] == 65535
     assert stats.monitor_limits == by_flag  # no clip in these cycles

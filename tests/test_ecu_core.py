@@ -98,7 +98,7 @@ def test_engages_and_drives_in_lane():
     assert any(e.name == "controller_state" and e.fields["state"] == "ACTIVE" for e in events)
     reports = [o.plan_points for o in outs if o.plan_points]
     assert reports and all(len(p) == 8 for p in reports)
-    assert [o.diag_page for o in outs[:8]] == [0, 1, 2, 3, 4, 5, 6, 0]
+    assert [o.diag_page for o in outs[:9]] == [0, 1, 2, 3, 4, 5, 6, 8, 0]
 
 
 @pytest.mark.parametrize(

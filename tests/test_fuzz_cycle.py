@@ -416,7 +416,7 @@ def loc_violations(engaged: bool, cycles: list[list[Frame]]) -> list[str]:
                    "LOC_IMPLAUSIBLE")  # fmt: skip
     if out.implausible != len(cycles):
         bad.append(f"{out.implausible} implausible frames counted of {len(cycles)}")
-    page6 = [d for d in out.diag if int(d["DiagPage"]) == 6]  # every 7th cycle
+    page6 = [d for d in out.diag if int(d["DiagPage"]) == 6]  # once per page rotation
     if not page6 or not 0 < page6[-1]["RxImplausible"] <= out.implausible:
         bad.append(f"ADAS_Diag page 6 does not show the count: {page6[-1:]}")
     return bad

@@ -131,6 +131,105 @@ class ObjectParams:
 
 
 @dataclass(frozen=True)
+class SensorCoverage:
+    """Where a sensor sees an object (the tracker's blind-zone test): the centre of the
+    object's near face within [min_range_m, range_m] ahead of the host's front bumper and
+    within the half field of view."""
+
+    sensor_id: int = field(metadata=rng(ge=0, le=15))
+    min_range_m: float = field(metadata=rng(ge=0, le=10))
+    range_m: float = field(metadata=rng(gt=0, le=300))
+    half_fov_deg: float = field(metadata=rng(gt=0, le=90))
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """Object tracking in road coordinates (ecu.perception.tracker)."""
+
+    sensors: list[SensorCoverage]
+    gate_station_m: float = field(metadata=rng(gt=0, le=50))
+    gate_station_per_speed_s: float = field(metadata=rng(ge=0, le=5))
+    """The station gate widens by this times the speed difference (a wrong speed estimate)."""
+    gate_offset_m: float = field(metadata=rng(gt=0, le=5))
+    confirm_hits: int = field(metadata=rng(ge=1, le=10))
+    """Associated scans before a track is reported."""
+    coast_max_s: float = field(metadata=rng(ge=0, le=5))
+    """A confirmed track unseen where a sensor should see it is kept this long (dropouts)."""
+    tentative_coast_max_s: float = field(metadata=rng(ge=0, le=5))
+    blind_zone_gap_m: float = field(metadata=rng(ge=0, le=20))
+    """Blind zone: from ``blind_zone_rear_m`` behind to this far ahead of the front bumper."""
+    blind_zone_rear_m: float = field(metadata=rng(ge=0, le=5))
+    blind_zone_lateral_margin_m: float = field(metadata=rng(ge=0, le=2))
+    alpha_station: float = field(metadata=rng(gt=0, le=1))
+    alpha_speed: float = field(metadata=rng(gt=0, le=1))
+    beta_accel: float = field(metadata=rng(ge=0, le=1))
+    alpha_offset: float = field(metadata=rng(gt=0, le=1))
+    beta_lateral: float = field(metadata=rng(ge=0, le=1))
+    accel_abs_max_mps2: float = field(metadata=rng(gt=0, le=20))
+    lateral_speed_abs_max_mps: float = field(metadata=rng(gt=0, le=10))
+
+    def validate(self) -> None:
+        if not self.sensors:
+            raise ValueError("sensors: at least one sensor")
+        if len({s.sensor_id for s in self.sensors}) != len(self.sensors):
+            raise ValueError("sensors: sensor_id must be unique")
+
+
+@dataclass(frozen=True)
+class CollisionMitigationParams:
+    """FCW and AEB (ecu.safety.collision_mitigation; UN R152, ISO 22839, Euro NCAP AEB C2C)."""
+
+    enabled: bool
+    path_margin_m: float = field(metadata=rng(ge=0, le=1))
+    """An object is in the predicted path when its box overlaps the host's swept box, widened
+    by this on each side, at the predicted time of reaching it."""
+    lateral_prediction_max_s: float = field(metadata=rng(ge=0, le=10))
+    """The object's lateral motion is extrapolated at most this far."""
+    horizon_s: float = field(metadata=rng(gt=0, le=10))
+    """Only objects reached within this time (TTC) are threats."""
+    min_closing_speed_mps: float = field(metadata=rng(ge=0, le=5))
+    stop_margin_m: float = field(metadata=rng(ge=0, le=5))
+    """The required deceleration stops the host this far behind the object."""
+    reaction_time_s: float = field(metadata=rng(ge=0, le=1))
+    """Request to full pressure (the brakes' build-up): travelled before braking acts."""
+    fcw_ttc_s: float = field(metadata=rng(gt=0, le=5))
+    fcw_decel_mps2: float = field(metadata=rng(gt=0, le=10))
+    fcw_min_s: float = field(metadata=rng(ge=0, le=5))
+    """A warning, once given, lasts at least this long."""
+    partial_decel_trigger_mps2: float = field(metadata=rng(gt=0, le=10))
+    partial_decel_mps2: float = field(metadata=rng(gt=0, le=10))
+    full_decel_trigger_mps2: float = field(metadata=rng(gt=0, le=10))
+    full_ttc_s: float = field(metadata=rng(ge=0, le=5))
+    full_decel_max_mps2: float = field(metadata=rng(gt=0, le=12))
+    friction_use: float = field(metadata=rng(gt=0, le=1))
+    """Full braking asks this fraction of the road's mu * g (ABS does the rest)."""
+    decel_gain: float = field(metadata=rng(ge=1, le=3))
+    """Partial braking asks max(partial_decel, gain * required deceleration)."""
+    jerk_mps3: float = field(metadata=rng(gt=0, le=500))
+    """Rate of the deceleration request while braking builds up."""
+    release_jerk_mps3: float = field(metadata=rng(gt=0, le=500))
+    release_closing_speed_mps: float = field(metadata=rng(ge=0, le=5))
+    release_decel_mps2: float = field(metadata=rng(ge=0, le=10))
+    release_confirm_s: float = field(metadata=rng(ge=0, le=5))
+    standstill_speed_mps: float = field(metadata=rng(gt=0, le=2))
+    hold_decel_mps2: float = field(metadata=rng(gt=0, le=5))
+    hold_min_s: float = field(metadata=rng(ge=0, le=30))
+    hold_release_gap_m: float = field(metadata=rng(ge=0, le=50))
+    """At standstill the hold ends when no in-path object is closer than this (or the one
+    ahead drives away at ``hold_release_speed_mps``), after ``hold_min_s``."""
+    hold_release_speed_mps: float = field(metadata=rng(gt=0, le=10))
+    brake_rate_nmps: float = field(metadata=rng(gt=0, le=1e6))
+    """The output monitor's wheel-torque rate while AEB brakes (its comfort rate would hold
+    full braking back)."""
+
+    def validate(self) -> None:
+        if not self.partial_decel_trigger_mps2 <= self.full_decel_trigger_mps2:
+            raise ValueError("need partial_decel_trigger_mps2 <= full_decel_trigger_mps2")
+        if not self.partial_decel_mps2 <= self.full_decel_max_mps2:
+            raise ValueError("need partial_decel_mps2 <= full_decel_max_mps2")
+
+
+@dataclass(frozen=True)
 class SafeStopParams:
     decel_mps2: float = field(metadata=rng(gt=0, le=6))
     jerk_mps3: float = field(metadata=rng(gt=0))
@@ -176,6 +275,8 @@ class EcuConfig:
     plausibility: PlausibilityParams
     tactical: TacticalParams
     objects: ObjectParams
+    tracking: TrackerParams
+    collision_mitigation: CollisionMitigationParams
     safe_stop: SafeStopParams
     degraded: DegradedParams
     standstill: StandstillParams

@@ -32,6 +32,7 @@ from ecu.control.interface import MpcReference, MpcSolution
 from ecu.control.model import N_STATES, ModelParameters, S, discretise
 from ecu.planning.plan import Plan
 from ecu.safety.monitor import (
+    BrakeOverride,
     CommandSource,
     FallbackController,
     LimitFlag,
@@ -229,12 +230,26 @@ class Controller:
         self.monitor.reset(steer, 0.0)
         self._started = state is not None
 
+    def _mpc_previous(self) -> np.ndarray:
+        """The previous command as the MPC's starting input: the torque within the MPC's
+        own bounds (an AEB command beyond them would leave its first increment no room)."""
+        steer, torque = self.monitor.previous_command
+        b = self.config.bounds
+        return np.array([steer, min(max(torque, b.wheel_torque_min_nm), b.wheel_torque_max_nm)])
+
     def step(
-        self, state: VehicleState, plan: Plan | None, *, latency_s: float = 0.0
+        self,
+        state: VehicleState,
+        plan: Plan | None,
+        *,
+        latency_s: float = 0.0,
+        brake: BrakeOverride | None = None,
     ) -> ControlOutput:
         """One control cycle. ``latency_s``: time from the measurement to the moment the
         command takes effect; the MPC then starts from the state predicted that far ahead
-        with the command in flight (the previous one) held, as delay compensation does."""
+        with the command in flight (the previous one) held, as delay compensation does.
+        ``brake``: collision mitigation's braking request (authority over the torque; the
+        monitor applies it, the actuation splits it)."""
         if not self._started:
             self.reset(state)
         finite = state.is_finite()
@@ -253,9 +268,7 @@ class Controller:
         qp = QpInfo()
         if ref is not None and np.all(np.isfinite(ref.mpc.lateral_m)):
             try:
-                sol = self.mpc.step(
-                    state.model_state(), ref.mpc, np.array(self.monitor.previous_command)
-                )
+                sol = self.mpc.step(state.model_state(), ref.mpc, self._mpc_previous())
                 qp = sol.qp
             except (np.linalg.LinAlgError, ValueError, FloatingPointError):
                 self.mpc.reset()
@@ -273,6 +286,7 @@ class Controller:
             sol is not None and sol.ok,
             state.speed_long_mps,
             fallback,
+            brake,
         )
         act = self.actuation.command(cmd.wheel_torque_nm, state.wheel_speed_rear_radps, state.gear)
         return ControlOutput(

@@ -109,8 +109,13 @@ def _fault_frames(out: CycleOutputs, rx: RxCounts, timing: LoopTiming) -> list[F
 
 
 def plan_values(rep: PlanReport) -> dict[str, float]:
-    """``ADAS_Plan``: the target lane; the plan's target and age, and the lead gap, if any."""
-    vals: dict[str, float] = {"TargetLane": rep.target_lane}
+    """``ADAS_Plan``: the target lane, FCW and the AEB stage; the plan's target and age, and
+    the lead gap, if any."""
+    vals: dict[str, float] = {
+        "TargetLane": rep.target_lane,
+        "FcwActive": int(rep.fcw),
+        "AebState": int(rep.aeb_state),
+    }
     if rep.target_offset_m is not None:
         vals["TargetOffset"] = rep.target_offset_m
     if rep.target_speed_mps is not None:
@@ -183,6 +188,12 @@ def _page_counters(page: int, c: CoreCounters, rx: RxCounts, timing: LoopTiming)
             "MonLatAccel": mon["MonLatAccel"],
             "MonLatJerk": mon["MonLatJerk"],
             "MonTorque": mon["MonTorque"],
+        }
+    if page == 8:
+        return {
+            "AebActivations": c.aeb_activations,
+            "FcwWarnings": c.fcw_warnings,
+            "TrackCount": min(c.track_count, 255),
         }
     return {
         "MonTorqueRate": mon["MonTorqueRate"],

@@ -72,7 +72,14 @@ def car_state(latest: Values, tracks: list[RadarTrack]) -> CarState:
         standstill=bool(latest.get("ESP_Brake", {}).get("Standstill", 0)),
         eps_fault=eps is not None and bool(int(eps.get("EpsFault", 0))),
         radar_tracks=tuple(tracks),
+        radar_scan=_scan_index(latest),
     )
+
+
+def _scan_index(latest: Values) -> int | None:
+    """``RADAR_Header.ScanIndex`` of the newest scan (None before the first header)."""
+    hdr = latest.get("RADAR_Header")
+    return None if hdr is None or "ScanIndex" not in hdr else int(hdr["ScanIndex"])
 
 
 def cycle_inputs(

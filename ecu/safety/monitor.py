@@ -84,6 +84,18 @@ class MonitoredCommand:
 
 
 @dataclass(frozen=True)
+class BrakeOverride:
+    """A braking request of collision mitigation (AEB) that has authority over the trajectory
+    controller's torque: the monitor commands ``min(controller torque, wheel_torque_nm)``, with
+    the torque floor lowered to ``torque_min_nm`` (the brakes' reach) and the stated brake
+    rate ``rate_down_nmps`` instead of its comfort rate (which would hold full braking back)."""
+
+    wheel_torque_nm: float
+    torque_min_nm: float
+    rate_down_nmps: float
+
+
+@dataclass(frozen=True)
 class LateralGeometry:
     """Vehicle numbers of the steady-state lateral acceleration estimate."""
 
@@ -269,9 +281,10 @@ class OutputMonitor:
         return self.prev_steer, self.hold_torque_nm, CommandSource.HOLD, 0
 
     def limit(
-        self, steer: float, torque: float, speed_mps: float
+        self, steer: float, torque: float, speed_mps: float, brake: BrakeOverride | None = None
     ) -> tuple[float, float, LimitFlag]:
-        """Clamp a finite command to the limits (module docstring)."""
+        """Clamp a finite command to the limits (module docstring); ``brake``: an AEB request
+        with authority over the torque (:class:`BrakeOverride`)."""
         flags = LimitFlag.NONE
         speed = abs(speed_mps)
         if not speed <= self.lim.envelope_speed_max_mps:  # also NaN
@@ -305,10 +318,16 @@ class OutputMonitor:
             s = min(max(s, lo), hi)
         s = min(max(s, -self.steer_max), self.steer_max)
         tmin, tmax = self.lim.wheel_torque_min_nm, self.lim.wheel_torque_max_nm
+        down = self.torque_down
+        if brake is not None and math.isfinite(brake.wheel_torque_nm):
+            tmin = min(tmin, brake.torque_min_nm)
+            down = max(down, brake.rate_down_nmps * self.ts)
+            # the controller's own torque within its limits, then the AEB's authority
+            torque = min(max(torque, self.lim.wheel_torque_min_nm), brake.wheel_torque_nm)
         t = min(max(torque, tmin), tmax)
         if t != torque:
             flags |= LimitFlag.TORQUE
-        lo_t, hi_t = self.prev_torque - self.torque_down, self.prev_torque + self.torque_up
+        lo_t, hi_t = self.prev_torque - down, self.prev_torque + self.torque_up
         if t < lo_t or t > hi_t:
             flags |= LimitFlag.TORQUE_RATE
             t = min(max(t, lo_t), hi_t)
@@ -321,6 +340,7 @@ class OutputMonitor:
         accepted: bool,
         speed_mps: float,
         fallback: Callable[[], tuple[float, float]],
+        brake: BrakeOverride | None = None,
     ) -> MonitoredCommand:
         """Choose the source, clamp, remember the command as the previous one.
 
@@ -332,6 +352,6 @@ class OutputMonitor:
         if not (math.isfinite(steer) and math.isfinite(torque)):
             # a stored or fallback command can only be non-finite by a bug upstream
             steer, torque, source = self.prev_steer, self.hold_torque_nm, CommandSource.HOLD
-        s, t, flags = self.limit(steer, torque, speed_mps)
+        s, t, flags = self.limit(steer, torque, speed_mps, brake)
         self.prev_steer, self.prev_torque = s, t
         return MonitoredCommand(s, t, source, flags, age)

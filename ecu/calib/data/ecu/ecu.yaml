@@ -72,6 +72,64 @@ objects:                         # the footprint assumed for a radar-tracked obj
   length_m: 4.8                   # the length beyond; tactical gaps and the planner's obstacle
   width_m: 1.9                    # box use it (ecu/calib/ecu_config.py ObjectParams)
 
+tracking:                         # object tracks in road coordinates (ecu/perception/tracker.py)
+  sensors:                        # where each sensor sees (the blind-zone test)
+    - sensor_id: 0                # front radar: the plant's radar (plant_sim/scenario.py RadarOptions)
+      min_range_m: 0.5            # its minimum range: closer objects are not reported
+      range_m: 200.0
+      half_fov_deg: 30.0
+  gate_station_m: 4.0             # association gate along the road (~ one car length)...
+  gate_station_per_speed_s: 0.5   # ...widened by 0.5 s x the speed difference
+  gate_offset_m: 1.5              # lateral gate: under half a lane (3.5 m), so lanes do not swap
+  confirm_hits: 2                 # two radar scans (100 ms) before a track is reported
+  coast_max_s: 0.5                # dropouts: 10 radar scans (50 ms) without the object
+  tentative_coast_max_s: 0.1      # an unconfirmed track is dropped after 2 missed scans
+  blind_zone_gap_m: 3.0           # ahead of the bumper: min range 0.5 m, and the 30 deg FOV
+                                  # misses a car overlapping by half its width up to ~2 m
+  blind_zone_rear_m: 0.5          # contact: the track's rear is kept at the front bumper
+  blind_zone_lateral_margin_m: 0.3
+  alpha_station: 0.5              # alpha-beta filter gains per scan (smoothing of ~2 scans)
+  alpha_speed: 0.5
+  beta_accel: 0.1                 # deceleration from the speed residuals (~0.5 s to settle)
+  alpha_offset: 0.5
+  beta_lateral: 0.1
+  accel_abs_max_mps2: 12.0        # beyond any tyre (mu <= 1.2)
+  lateral_speed_abs_max_mps: 3.0  # beyond a lane change (~1 m/s) and a cut-in (~1.5 m/s)
+
+collision_mitigation:             # FCW + AEB (ecu/safety/collision_mitigation.py)
+  enabled: true
+  path_margin_m: 0.3              # in path: boxes overlap widened by 0.3 m per side (the
+                                  # overtake passes at >= 1.0 m clearance, the issue's sweep)
+  lateral_prediction_max_s: 2.0   # lateral motion extrapolated <= 2 s (a lane change ~5 s)
+  horizon_s: 4.0                  # threats within TTC 4 s (Euro NCAP FCW/AEB act below ~2.6 s)
+  min_closing_speed_mps: 0.5
+  stop_margin_m: 1.0              # stop 1 m behind the object
+  reaction_time_s: 0.2            # request to full pressure: the brakes' 150-200 ms build-up
+  fcw_ttc_s: 2.0                  # FCW at TTC 2 s (ISO 15623 FVCWS warns in this range; UN R152
+                                  # asks the warning >= 0.8 s before emergency braking)
+  fcw_decel_mps2: 3.5             # or more than ACC's authority is needed (ISO 15622: 3.5)
+  fcw_min_s: 1.0                  # a warning lasts >= 1 s (perceivable; product choice)
+  partial_decel_trigger_mps2: 4.0 # brake when the ACC (ISO 15622, -3.5 m/s^2) cannot avoid
+  partial_decel_mps2: 4.0         # partial (warning) braking ~4 m/s^2 (ISO 22839 CMBS stages)
+  full_decel_trigger_mps2: 5.0    # full braking once a_req > 5 m/s^2: beyond partial braking
+                                  # with margin (product choice)
+  full_ttc_s: 1.0                 # or TTC <= 1 s: a collision is then imminent (product choice)
+  full_decel_max_mps2: 10.0       # the brakes' reach (6000 N m / 1800 kg / 0.36 m = 9.3)
+  friction_use: 0.95              # full braking asks 0.95 mu g: ~9.3 m/s^2 dry (mu 1.0)
+  decel_gain: 1.2                 # partial braking asks 1.2 x a_req (at least 4 m/s^2)
+  jerk_mps3: 100.0                # request onset (the actuator's build-up is slower: 150-200 ms)
+  release_jerk_mps3: 10.0         # ramp-out after the threat (no step back to the ACC)
+  release_closing_speed_mps: 0.5  # threat gone: no longer closing in...
+  release_decel_mps2: 2.0         # ...and the ACC's authority (-2.9 m/s^2) suffices
+  release_confirm_s: 0.1
+  standstill_speed_mps: 0.3
+  hold_decel_mps2: 3.0            # hold at standstill (1800 kg x 0.36 m x 3 = 1944 N m)
+  hold_min_s: 2.0                 # hold >= 2 s after stopping (product choice; no roll-on)
+  hold_release_gap_m: 3.0         # hold until the object ahead is beyond 3 m...
+  hold_release_speed_mps: 1.0     # ...or drives away at >= 1 m/s
+  brake_rate_nmps: 120000.0       # monitor rate while AEB brakes: 100 m/s^3 x 1800 kg x 0.36 m
+                                  # = 64800 N m/s requested, with margin
+
 safe_stop:
   decel_mps2: 2.0
   jerk_mps3: 2.5

@@ -1,0 +1,2 @@
+"""Perception: object tracking in road coordinates (pure; used by tactical, planning, control
+and safety)."""
