@@ -1,9 +1,10 @@
 """Hydraulic brakes: actuator delay and lag, front/rear split, per-wheel ABS, standstill hold.
 
 The ECU requests one total brake torque (all four wheels, N m, eq. 36's braking case). The
-plant delays and lags it (pressure build-up), splits it front/rear by the calibrated
-distribution factor tau (Table A1, ``brakes.front_share``), half per wheel, and lets a
-slip-threshold ABS modulate each wheel: dump pressure while the wheel slip is below
+plant delays and lags it (pressure build-up: a first-order lag whose rise is limited to
+``build_rate_nmps``, so a step to full pressure takes 150-200 ms), splits it front/rear by
+the calibrated distribution factor tau (Table A1, ``brakes.front_share``), half per wheel, and
+lets a slip-threshold ABS modulate each wheel: dump pressure while the wheel slip is below
 -slip_release, re-apply above -slip_reapply, hold in between (3-phase control). Below
 ``min_speed_mps`` ABS is inactive. At standstill with a brake request the ESP holds the car with
 at least ``hold_torque_nm`` until the throttle passes ``hold_release_throttle``.
@@ -31,6 +32,7 @@ class BrakeSystem:
         self.delay_steps = round(actuator.delay_s / step_s)
         tc = actuator.time_constant_s
         self._lag = 1.0 if tc == 0 else step_s / (tc + step_s)
+        self._build_step = actuator.build_rate_nmps * step_s
         self.wheel_torque_nm = [0.0] * 4
         self.reset()
 
@@ -67,7 +69,8 @@ class BrakeSystem:
         buf = self._buf
         buf[self._idx] = req
         self._idx = (self._idx + 1) % len(buf)
-        self.actual_total_nm += self._lag * (buf[self._idx] - self.actual_total_nm)
+        rise = self._lag * (buf[self._idx] - self.actual_total_nm)
+        self.actual_total_nm += rise if rise <= self._build_step else self._build_step
         total = self.actual_total_nm
         act = self.actuator
         self.standstill = standstill = abs(vehicle_speed_mps) < act.standstill_speed_mps

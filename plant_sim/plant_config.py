@@ -255,10 +255,13 @@ class TractionControlParams:
 
 @dataclass(frozen=True)
 class BrakeActuatorParams:
-    """Hydraulic brake actuator: transport delay, first-order lag, standstill hold."""
+    """Hydraulic brake actuator: transport delay, first-order lag with a build-up rate limit
+    (the pressure cannot rise faster than the pump/booster delivers), standstill hold."""
 
     delay_s: float = field(metadata=rng(ge=0, le=0.5))
     time_constant_s: float = field(metadata=rng(ge=0, le=1.0))
+    build_rate_nmps: float = field(metadata=rng(gt=0))
+    """Largest rise of the total brake torque [N m/s] (release is not limited)."""
     standstill_speed_mps: float = field(metadata=rng(gt=0, le=0.5))
     hold_torque_nm: float = field(metadata=rng(ge=0))
     hold_release_throttle: float = field(metadata=rng(gt=0, le=1))

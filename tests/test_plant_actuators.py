@@ -64,10 +64,11 @@ def test_brake_delay_lag_split_and_saturation():
     br = _brakes()
     n_delay = round(PLANT.brake_actuator.delay_s / DT)
     slips = [0.0] * 4
-    outs = [list(br.step(4000.0, 0.0, 20.0, slips)) for _ in range(600)]
+    step = 0.5 * PLANT.brake_actuator.build_rate_nmps * PLANT.brake_actuator.time_constant_s
+    outs = [list(br.step(step, 0.0, 20.0, slips)) for _ in range(600)]  # below the rate limit
     assert all(sum(o) == 0.0 for o in outs[:n_delay])
     total = [sum(o) for o in outs]
-    k63 = next(k for k, t in enumerate(total) if t >= 0.632 * 4000.0)
+    k63 = next(k for k, t in enumerate(total) if t >= 0.632 * step)
     assert (k63 + 1 - n_delay) * DT == pytest.approx(
         PLANT.brake_actuator.time_constant_s, abs=3 * DT
     )
@@ -156,3 +157,59 @@ def test_braking_from_100_kph_with_abs():
     assert abs_time > 0.5 * t_abs
     assert dev < 0.01  # straight-line stability under ABS
     assert d_abs < d_cal < 1.35 * ideal
+
+
+def test_brake_pressure_build_up_is_rate_limited_to_150_200_ms():
+    """Open loop, a step to full pressure: a hydraulic brake with an ESP pump reaches full
+    pressure in 150-200 ms (issue #17); the rise never exceeds the calibrated build rate."""
+    br = _brakes()
+    full = VEHICLE.brakes.max_total_torque_nm
+    slips = [0.0] * 4
+    total = [sum(br.step(full, 0.0, 20.0, slips)) for _ in range(round(0.5 / DT))]
+    t90 = next(k for k, x in enumerate(total) if x >= 0.90 * full) * DT
+    t95 = next(k for k, x in enumerate(total) if x >= 0.95 * full) * DT
+    print(f"\nstep to {full:.0f} N m: 90 % at {t90 * 1e3:.0f} ms, 95 % at {t95 * 1e3:.0f} ms")
+    assert 0.14 <= t90 and t95 <= 0.20
+    rise = max(b - a for a, b in zip(total, total[1:], strict=False))
+    assert rise <= PLANT.brake_actuator.build_rate_nmps * DT * (1 + 1e-9)
+
+
+def _decel_at(request_nm: float, road: Road, seconds: float = 1.0) -> tuple[float, bool]:
+    """Open loop in the closed plant from 20 m/s: the mean deceleration over the last 0.3 s of
+    ``seconds`` of a constant brake request, and whether ABS acted."""
+    sim = Simulation(VEHICLE, PLANT, road, HostInit(station_m=10, lane=0, speed_mps=20.0))
+    cmd = ActuatorCommands(0.0, 0.0, request_nm, 0.0, True)
+    acc, abs_on = [], False
+    n = round(seconds / DT)
+    for k in range(n):
+        sim.step(cmd)
+        abs_on |= sim.brakes.abs_active
+        if k >= n - round(0.3 / DT):
+            acc.append(-sim.car.ax_mps2)
+    return sum(acc) / len(acc), abs_on
+
+
+@pytest.mark.parametrize("decel_mps2", [2.0, 4.0, 6.0])
+def test_brakes_deliver_the_commanded_deceleration(decel_mps2):
+    """Open loop: a brake torque request of m a r (what the ECU's AEB sends for a) decelerates
+    the car by a, on top of its coasting resistance, within 5 % (mu = 0.9, ABS not needed).
+    Beyond ~6 m/s^2 the rear axle of the calibrated split (Table A1 tau = 0.5, no brake-force
+    distribution modelled) reaches its adhesion and ABS holds it: the next test."""
+    m, r = VEHICLE.chassis.mass_kg, VEHICLE.wheels.effective_radius_m
+    coast, _ = _decel_at(0.0, ROAD)
+    braked, abs_on = _decel_at(m * decel_mps2 * r, ROAD)
+    print(f"\n{decel_mps2} m/s^2 asked: {braked - coast:.2f} m/s^2 (coasting {coast:.2f})")
+    assert braked - coast == pytest.approx(decel_mps2, rel=0.05)
+    assert not abs_on
+
+
+@pytest.mark.parametrize("mu", [0.3, 0.9])
+def test_full_braking_is_held_below_the_friction_limit_by_abs(mu):
+    """Open loop: full brake pressure: ABS acts and keeps the deceleration within mu g and
+    above 75 % of it (on mu 0.9 the rear axle of tau = 0.5 limits it, ~0.8 mu g)."""
+    road = Road.from_segments([{"type": "straight", "length_m": 3000.0}], friction=mu)
+    decel, abs_on = _decel_at(VEHICLE.brakes.max_total_torque_nm, road)
+    mu_g = mu * VEHICLE.gravity_mps2
+    print(f"\nfull request on mu {mu}: {decel:.2f} m/s^2 (mu g {mu_g:.2f})")
+    assert abs_on
+    assert 0.75 * mu_g <= decel <= 1.02 * mu_g

@@ -175,7 +175,10 @@ plant:
     min_speed_mps: 1.0                # slip reference floor (slip = (omega r - v) / max(v, this))
   brake_actuator:             # total brake torque request -> wheel torques (split: brakes.front_share)
     delay_s: 0.02
-    time_constant_s: 0.06
+    time_constant_s: 0.05
+    build_rate_nmps: 60000.0          # full pressure (6000 N m) no sooner than 100 ms: a step to
+                                      # full reaches 90 % at 150 ms and 95 % at 185 ms (the
+                                      # 150-200 ms build-up of a hydraulic brake with ESP pump)
     standstill_speed_mps: 0.05
     hold_torque_nm: 2500.0            # standstill hold (brake request at standstill, or disabled)
     hold_release_throttle: 0.05
