@@ -314,6 +314,8 @@ KPI_NAMES = (
     "impact_speed_mps",
     # the ECU's own
     "monitor_interventions", "planner_failures",
+    # collision mitigation (#17)
+    "aeb_activations", "fcw_time_s",
 )  # fmt: skip
 """The KPIs a scenario can bound: every numeric KPI of :func:`hil_tests.kpi.compute_kpis`
 (a dict of numbers as ``NAME.KEY``). tests/test_checks.py holds this list to what

@@ -43,7 +43,10 @@ _SERIES = {
         "TacticalState", "ControllerState", "FaultCode", "CycleComputeTime", "QpSolveTime",
         "DeadlineMissCount", "CmdSource", "PlanValid",
     ),
-    "ADAS_Plan": ("TargetOffset", "TargetSpeed", "LeadGap", "LeadValid", "TargetLane"),
+    "ADAS_Plan": (
+        "TargetOffset", "TargetSpeed", "LeadGap", "LeadValid", "TargetLane", "FcwActive",
+        "AebState",
+    ),
     "ADAS_PlanPoint": ("PointIndex", "PlanSeq", "PointStation", "PointOffset", "PointSpeed"),
     "ADAS_SteerCmd": ("SteerWheelAngleReq", "SteerReqEnable"),
     "ADAS_TorqueCmd": ("DriveTorqueReq", "BrakeTorqueReq", "ThrottleReq", "TorqueReqEnable"),
@@ -869,6 +872,15 @@ def road_edge_margin_series(
     return h.t, out
 
 
+def _time_when(t: np.ndarray, flag: np.ndarray, win: np.ndarray) -> float:
+    """Seconds during which ``flag`` held, over the samples ``t`` inside the window ``win``
+    (each sample stands until the next); NaN without a sample in the window."""
+    if t.size < 2 or not win.any():
+        return math.nan
+    dt = np.diff(t, append=t[-1])
+    return float(np.sum(dt[flag & win]))
+
+
 def _counter_increase(s: Series | None, window: Window) -> int | float:
     """How much a cumulative ECU counter (``ADAS_Diag``) rose at the frames inside ``window``:
     the sum of the rises between consecutive frames, the first frame counting its own value
@@ -1000,6 +1012,9 @@ def compute_kpis(
     )
     out["monitor_interventions"] = _counter_increase(run.diag.get("MonitorInterventions"), window)
     out["planner_failures"] = _counter_increase(run.diag.get("PlannerFailures"), window)
+    # ---- collision mitigation (#17): AEB interventions (ADAS_Diag page 8), time warned
+    out["aeb_activations"] = _counter_increase(run.diag.get("AebActivations"), window)
+    out["fcw_time_s"] = _time_when(h.t, held_signal(run, "ADAS_Plan", "FcwActive", h.t) > 0, win)
 
     # ---- the ECU's states, from its status frames (not its shutdown frame; while the plant ran)
     st = ecu

@@ -965,6 +965,7 @@ def reference_kpis(log_path, scenario_path, readings: dict[str, str] | None = No
 
     k["monitor_interventions"] = page("MonitorInterventions", 4)
     k["planner_failures"] = page("PlannerFailures", 3)
+    k["aeb_activations"] = page("AebActivations", 8)
 
     # ---- §2.7 states
     tac_names = run.choices[("ADAS_Status", "TacticalState")]

@@ -111,6 +111,7 @@ TOL: dict[str, tuple[float, float, str]] = {
     "rms_lateral_error_m": INTERP,
     "monitor_interventions": EXACT,
     "planner_failures": EXACT,
+    "aeb_activations": EXACT,
     "tactical_sequence": EXACT,
     "controller_states": EXACT,
     "e2e_errors": EXACT,

@@ -268,9 +268,7 @@ class CollisionMitigation:
             AebState.FULL: a_max,
             AebState.HOLD: p.hold_decel_mps2,
         }[st]
-        if st == AebState.HOLD:
-            self.decel_mps2 = target
-        elif target >= self.decel_mps2:
+        if target >= self.decel_mps2:
             self.decel_mps2 = min(target, self.decel_mps2 + p.jerk_mps3 * dt) if dt else target
         else:
             self.decel_mps2 = max(target, self.decel_mps2 - p.release_jerk_mps3 * dt)
