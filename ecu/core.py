@@ -790,9 +790,8 @@ class EcuCore:
         v = self.vehicle
         torque = -v.chassis.mass_kg * cm.decel_mps2 * v.wheels.effective_radius_m
         floor = -v.brakes.max_total_torque_nm
-        return BrakeOverride(
-            max(torque, floor), floor, self.cfg.ecu.collision_mitigation.brake_rate_nmps
-        )
+        rate = self.cfg.ecu.collision_mitigation.brake_rate_nmps
+        return BrakeOverride(max(torque, floor), floor, rate, cm.state != AebState.OFF)
 
     # ------------------------------------------------------------------ road frame
     def road_pose(self, st: VehicleState) -> tuple[float, float, float]:

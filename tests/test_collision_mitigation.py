@@ -71,6 +71,9 @@ def test_required_decel_is_the_least_that_avoids(gap, vh, vo, ao, td):
     margin = 1.0
     a = required_decel(gap, vh, vo, ao, reaction_time_s=td, margin_m=margin)
     assert a >= 0.0
+    tau = min(td, vo / -ao) if ao < 0 else td
+    if gap - margin - vh * td + vo * tau + 0.5 * ao * tau * tau <= 0.0:
+        margin = 0.0  # already inside the margin: the contact is what is avoided
     if a >= UNAVOIDABLE_DECEL_MPS2:
         # too late: even 50 m/s^2 after the reaction time does not keep the margin
         assert min_gap(gap - margin, vh, vo, ao, 50.0, td) < 0.05
@@ -108,6 +111,10 @@ def test_required_decel_cases():
     assert required_decel(0.5, 10.0, 0.0, 0.0, reaction_time_s=0.2, margin_m=1.0) == (
         UNAVOIDABLE_DECEL_MPS2
     )
+    # inside the margin, same speed, not braking (a close cut-in): no threat
+    assert required_decel(0.6, 20.0, 20.0, 0.0, reaction_time_s=0.2, margin_m=1.0) == 0.0
+    # the same lead braking: the contact is avoided at more than its deceleration
+    assert 4.0 < required_decel(2.5, 20.0, 20.0, -4.0, reaction_time_s=0.2, margin_m=1.0) < 50
 
 
 def test_ttc():
@@ -137,6 +144,15 @@ def test_overtaken_car_at_one_metre_clearance_is_not_a_threat():
     path = PredictedPath(np.array([0.0, 500.0]), np.array([dl, dl]))
     slower = track(8.0, 15.0, L=0.0)
     assert assess([slower], h, path, P) == []
+
+
+def test_a_plan_counts_only_as_far_as_the_host_can_move_sideways():
+    """A plan that would swerve into the next lane 15 m before a stopped car at 20 m/s does
+    not make it harmless: the host cannot get there by then."""
+    h = cm_host(20.0, L=0.0)
+    swerve = PredictedPath(np.array([0.0, 10.0, 20.0, 500.0]), np.array([0.0, 0.0, 3.5, 3.5]))
+    stopped = track(15.0, 0.0)
+    assert [th.track_id for th in assess([stopped], h, swerve, P)] == [1]
 
 
 def test_the_planned_path_decides_not_the_lane():
@@ -257,3 +273,69 @@ def test_not_armed_requests_nothing():
 def test_disabled_does_nothing():
     cm, _ = drive_cm(20.0, 50 / 3.6, 0.0, params=replace(P, enabled=False), seconds=3.0)
     assert cm.activations == 0
+
+
+# ------------------------------------------------------------------ through the normal chain
+def _chain():
+    from ecu.calib.control_config import load_control_config
+    from ecu.calib.vehicle import load_vehicle
+    from ecu.control.actuation import Actuation
+    from tests.conftest import REPO
+
+    vehicle = load_vehicle(REPO / "ecu/calib/data/vehicles/e_class_sedan.yaml")
+    control = load_control_config(REPO / "ecu/calib/data/ecu/control.yaml")
+    from ecu.safety.monitor import OutputMonitor
+
+    mon = OutputMonitor.from_config(control.monitor, control.fallback, vehicle, DT)
+    return vehicle, mon, Actuation(vehicle, control.actuation)
+
+
+def test_full_braking_reaches_the_brakes_through_monitor_and_actuation():
+    """The AEB request (jerk-limited as the function sends it) passes the output monitor
+    unclipped with its stated brake rate and becomes the brake torque m a r; the monitor's
+    comfort limits alone would hold it at -3000 N m and 500 N m per cycle."""
+    from ecu.safety.monitor import CLIPPING_FLAGS, BrakeOverride
+
+    vehicle, mon, act = _chain()
+    m, r = vehicle.chassis.mass_kg, vehicle.wheels.effective_radius_m
+    a_full = P.friction_use * 1.0 * G
+    w_rear = 20.0 / r
+    cm = CollisionMitigation(P, G)
+    path = STRAIGHT
+    t, last = 0.0, None
+    plain = _chain()[1]
+    for _ in range(40):
+        out = cm.step(t, cm_host(20.0), [track(8.0, 0.0)], path, 1.0, armed=True)
+        floor = -vehicle.brakes.max_total_torque_nm  # as the core sends it (ecu/core.py)
+        aeb = BrakeOverride(max(-m * out.decel_mps2 * r, floor), floor, P.brake_rate_nmps)
+        last = mon.step(np.array([[0.0, 400.0]]), True, 20.0, lambda: (0.0, 0.0), aeb)
+        assert not (last.flags & CLIPPING_FLAGS)  # the monitor does not clip AEB
+        comfort = plain.step(np.array([[0.0, aeb.wheel_torque_nm]]), True, 20.0, lambda: (0, 0))
+        t += DT
+    assert out.state == AebState.FULL
+    full = min(m * a_full * r, vehicle.brakes.max_total_torque_nm)
+    assert last.wheel_torque_nm == pytest.approx(-full)
+    brake = act.command(last.wheel_torque_nm, w_rear, 4).brake_torque_nm
+    assert brake == pytest.approx(full, rel=0.03)  # the engine's drag torque gives the rest
+    assert comfort.wheel_torque_nm == pytest.approx(-3000.0)  # what the comfort limits allow
+
+
+def test_the_core_warns_and_brakes_for_a_stopped_car_ahead():
+    """In the core (no bus): the host cruises at 20 m/s towards a stopped car; FCW comes on
+    first, then AEB brakes and counts one activation; the ADAS_Plan report carries both."""
+    from ecu.core import RadarTrack
+    from tests.test_ecu_core import CONFIG, PERIOD_S, drive, make_core
+
+    core = make_core(replace(CONFIG, overtaking=False))  # else the plan changes lanes
+    outs = drive(core, 0, 30)
+    k0 = 30
+    for k in range(k0, k0 + 120):
+        rng_m = 70.0 - 20.0 * PERIOD_S * (k - k0)
+        tr = (RadarTrack(track_id=3, range_m=rng_m, lateral_offset_m=0.0, rel_speed_mps=-20.0),)
+        outs += drive(core, k, 1, tracks=tr)
+    fcw = next(i for i, o in enumerate(outs) if o.plan is not None and o.plan.fcw)
+    brake = next(i for i, o in enumerate(outs) if o.plan and o.plan.aeb_state != AebState.OFF)
+    assert fcw <= brake
+    assert outs[-1].counters.aeb_activations == 1
+    assert outs[-1].torque.brake_nm > 4000.0 and outs[-1].torque.drive_nm == 0.0
+    assert any(e.name == "aeb_state" for o in outs for e in o.events)

@@ -242,3 +242,19 @@ def test_a_plan_adopted_within_100ms_of_the_last_report_is_not_sent():
     core.stats.plans_adopted = 257
     core._plan_report_due = True
     assert core.plan_points(now + 0.3)[0].seq == 0  # wraps 255 -> 0
+
+
+def test_a_lead_below_the_radar_minimum_range_is_still_followed():
+    """Issue #17: the lead closes to 0.6 m and then drops below the radar's 0.5 m minimum
+    range (the radar reports nothing): its track coasts in the blind zone, so the tactical
+    layer stays in FOLLOW with a lead and its gap, and the ACC is not reset."""
+    core = make_core()
+    seen = (RadarTrack(track_id=7, range_m=0.6, lateral_offset_m=0.0, rel_speed_mps=0.0),)
+    outs = drive(core, 0, 40, tracks=seen) + drive(core, 40, 150)
+    assert outs[39].status.tactical_state == int(TacticalState.FOLLOW)
+    for o in outs[40:]:
+        assert o.status.tactical_state == int(TacticalState.FOLLOW)
+        assert o.plan is not None and o.plan.lead_gap_m is not None
+        assert o.plan.lead_gap_m < 1.0
+    assert core._acc_out is not None
+    assert outs[-1].counters.track_count == 1

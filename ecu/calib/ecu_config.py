@@ -183,6 +183,9 @@ class CollisionMitigationParams:
     path_margin_m: float = field(metadata=rng(ge=0, le=1))
     """An object is in the predicted path when its box overlaps the host's swept box, widened
     by this on each side, at the predicted time of reaching it."""
+    path_lateral_accel_mps2: float = field(metadata=rng(gt=0, le=12))
+    """The planned path counts only as far as the host reaches sideways at this acceleration
+    by the time it meets the object (a plan is not an evasion that happens)."""
     lateral_prediction_max_s: float = field(metadata=rng(ge=0, le=10))
     """The object's lateral motion is extrapolated at most this far."""
     horizon_s: float = field(metadata=rng(gt=0, le=10))

@@ -8,7 +8,8 @@ Threat assessment (:func:`assess`), per confirmed track ahead of the host:
 
 * **in the predicted path**: the object's box, its lateral motion extrapolated to the time the
   host reaches it (at most ``lateral_prediction_max_s``), overlaps the host's box centred on
-  the planned path's offset at that station, both widened by ``path_margin_m`` per side. An
+  the planned path's offset at that station (bounded by how far the host can move sideways by
+  then at ``path_lateral_accel_mps2``), both widened by ``path_margin_m`` per side. An
   object beside the road, in the adjacent lane, the car being overtaken (the plan passes it) or
   a vehicle leaving the path does not count;
 * **time to collision** ``TTC = gap / (v_host - v_obj)`` (gap bumper to bumper, closing only);
@@ -120,7 +121,8 @@ def required_decel(
     """The smallest constant host deceleration [m/s^2, >= 0] that keeps the host ``margin_m``
     behind the object: the host keeps its speed for ``reaction_time_s`` (the brakes' build-up),
     then brakes; the object keeps ``object_accel_mps2`` if negative (until it stops), its speed
-    otherwise. :data:`UNAVOIDABLE_DECEL_MPS2` when even that is too late.
+    otherwise. Already inside the margin, the contact itself is to be avoided;
+    :data:`UNAVOIDABLE_DECEL_MPS2` when even that is too late.
 
     Two cases (relative kinematics): the closest approach comes while the object still moves
     (speeds equal: ``a = b_o + dv^2 / (2 g)``, valid if that moment precedes the object's stop),
@@ -135,7 +137,11 @@ def required_decel(
     if vh <= 0.0:
         return 0.0
     if g <= 0.0:
-        return UNAVOIDABLE_DECEL_MPS2
+        # already inside the margin: avoid the contact at least
+        g = gap_m - vh * td + _travel(vo, b, td)
+        if g <= 0.0:
+            # an object keeping its distance is no threat; else contact is unavoidable
+            return 0.0 if vh <= vo1 and b <= 0.0 else UNAVOIDABLE_DECEL_MPS2
     dv = vh - vo1
     if b <= 0.0:
         return dv * dv / (2.0 * g) if dv > 0.0 else 0.0
@@ -155,7 +161,11 @@ def _in_path(
     t = min(max(t_s, 0.0), p.lateral_prediction_max_s)
     s_meet = tr.station_m + tr.speed_mps * t
     lat = tr.offset_m + tr.lateral_speed_mps * t
-    centre = path.offset_at(s_meet) if path is not None else host.offset_m
+    centre = host.offset_m
+    if path is not None:
+        # the plan, as far as the host can move sideways by then (a plan is no evasion)
+        reach = 0.5 * p.path_lateral_accel_mps2 * t * t
+        centre += min(max(path.offset_at(s_meet) - host.offset_m, -reach), reach)
     return abs(lat - centre) < 0.5 * (tr.width_m + host.width_m) + p.path_margin_m
 
 
@@ -269,7 +279,7 @@ class CollisionMitigation:
             AebState.HOLD: p.hold_decel_mps2,
         }[st]
         if target >= self.decel_mps2:
-            self.decel_mps2 = min(target, self.decel_mps2 + p.jerk_mps3 * dt) if dt else target
+            self.decel_mps2 = min(target, self.decel_mps2 + p.jerk_mps3 * dt)
         else:
             self.decel_mps2 = max(target, self.decel_mps2 - p.release_jerk_mps3 * dt)
         warn = a_req >= p.fcw_decel_mps2 or ttc <= p.fcw_ttc_s

@@ -86,13 +86,16 @@ class MonitoredCommand:
 @dataclass(frozen=True)
 class BrakeOverride:
     """A braking request of collision mitigation (AEB) that has authority over the trajectory
-    controller's torque: the monitor commands ``min(controller torque, wheel_torque_nm)``, with
-    the torque floor lowered to ``torque_min_nm`` (the brakes' reach) and the stated brake
-    rate ``rate_down_nmps`` instead of its comfort rate (which would hold full braking back)."""
+    controller's torque: the monitor commands ``wheel_torque_nm`` (``exclusive``: while AEB
+    brakes or holds) or ``min(controller torque, wheel_torque_nm)`` (its ramp-out, handing
+    back), with the torque floor lowered to ``torque_min_nm`` (the brakes' reach) and the
+    stated brake rate ``rate_down_nmps`` instead of its comfort rate (which would hold full
+    braking back)."""
 
     wheel_torque_nm: float
     torque_min_nm: float
     rate_down_nmps: float
+    exclusive: bool = True
 
 
 @dataclass(frozen=True)
@@ -322,8 +325,9 @@ class OutputMonitor:
         if brake is not None and math.isfinite(brake.wheel_torque_nm):
             tmin = min(tmin, brake.torque_min_nm)
             down = max(down, brake.rate_down_nmps * self.ts)
-            # the controller's own torque within its limits, then the AEB's authority
-            torque = min(max(torque, self.lim.wheel_torque_min_nm), brake.wheel_torque_nm)
+            # the AEB's authority (handing back: the controller's own torque if it brakes more)
+            own = min(max(torque, self.lim.wheel_torque_min_nm), brake.wheel_torque_nm)
+            torque = brake.wheel_torque_nm if brake.exclusive else own
         t = min(max(torque, tmin), tmax)
         if t != torque:
             flags |= LimitFlag.TORQUE

@@ -100,6 +100,8 @@ collision_mitigation:             # FCW + AEB (ecu/safety/collision_mitigation.p
   enabled: true
   path_margin_m: 0.3              # in path: boxes overlap widened by 0.3 m per side (the
                                   # overtake passes at >= 1.0 m clearance, the issue's sweep)
+  path_lateral_accel_mps2: 3.0    # the plan counts as far as the host gets sideways at ISO 11270's
+                                  # 3 m/s^2 (lane-keeping envelope) by the time it arrives
   lateral_prediction_max_s: 2.0   # lateral motion extrapolated <= 2 s (a lane change ~5 s)
   horizon_s: 4.0                  # threats within TTC 4 s (Euro NCAP FCW/AEB act below ~2.6 s)
   min_closing_speed_mps: 0.5
