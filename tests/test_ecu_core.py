@@ -12,6 +12,7 @@ from dataclasses import replace
 import pytest
 
 from dbc.codec import CanDatabase
+from dbc.enums import TacticalState
 from ecu.calib.ecu_config import load_ecu_config
 from ecu.calib.road import load_road
 from ecu.calib.vehicle import load_vehicle
@@ -245,12 +246,16 @@ def test_a_plan_adopted_within_100ms_of_the_last_report_is_not_sent():
 
 
 def test_a_lead_below_the_radar_minimum_range_is_still_followed():
-    """Issue #17: the lead closes to 0.6 m and then drops below the radar's 0.5 m minimum
-    range (the radar reports nothing): its track coasts in the blind zone, so the tactical
-    layer stays in FOLLOW with a lead and its gap, and the ACC is not reset."""
+    """Issue #17: the lead closes in at 0.5 m/s to 0.52 m and then drops below the radar's
+    0.5 m minimum range (the radar reports nothing): its track coasts in the blind zone, so
+    the tactical layer stays in FOLLOW with a lead and its gap, and the ACC is not reset."""
     core = make_core()
-    seen = (RadarTrack(track_id=7, range_m=0.6, lateral_offset_m=0.0, rel_speed_mps=0.0),)
-    outs = drive(core, 0, 40, tracks=seen) + drive(core, 40, 150)
+    outs = []
+    for k in range(40):
+        rng = 0.52 + 0.5 * PERIOD_S * (39 - k)
+        seen = (RadarTrack(track_id=7, range_m=rng, lateral_offset_m=0.0, rel_speed_mps=-0.5),)
+        outs += drive(core, k, 1, tracks=seen)
+    outs += drive(core, 40, 150)
     assert outs[39].status.tactical_state == int(TacticalState.FOLLOW)
     for o in outs[40:]:
         assert o.status.tactical_state == int(TacticalState.FOLLOW)
