@@ -61,10 +61,11 @@ evidence). ``collision`` and ``road_departure`` fail when the log cannot say (no
 Defaults
 --------
 Always checked, unless a scenario overrides them: no collision, no road departure, zero E2E
-errors, zero malformed log lines, zero deadline misses of the ECU's own (realtime runs only:
-``deadline_misses_ecu``; a miss inside a stall of the whole machine, seen by the bench's
-platform witness too, counts in ``deadline_misses_platform``; a scenario may bound the raw
-``deadline_misses`` instead), and the ECU's controller states within
+errors, zero malformed log lines, no AEB activation (``aeb_activations``: a scenario that
+expects collision mitigation to brake bounds it itself), zero deadline misses of the ECU's
+own (realtime runs only: ``deadline_misses_ecu``; a miss inside a stall of the whole
+machine, seen by the bench's platform witness too, counts in ``deadline_misses_platform``; a
+scenario may bound the raw ``deadline_misses`` instead), and the ECU's controller states within
 ``allowed_controller_states`` (default: any of OFF, ACTIVE, DEGRADED). A scenario's own bound
 of one of these KPIs replaces the default. Every numeric KPI except those of the whole run
 (:data:`RUN_KPIS`: E2E errors, log lines, deadline misses, frames, duration) takes a window.
@@ -498,14 +499,18 @@ class ChecksSection:
 
     def kpi_bounds(self, *, realtime: bool, default_limits: bool = True) -> list[tuple[str, Bound]]:
         """Every KPI bound that :func:`evaluate` checks, in order: the scenario's, then the
-        defaults it does not replace (zero E2E errors and malformed log lines; realtime: zero
-        deadline misses of the ECU's own)."""
+        defaults it does not replace (zero E2E errors and malformed log lines, no AEB
+        activation; realtime: zero deadline misses of the ECU's own)."""
         out = [(name, b) for name, bounds in self.limits.items() for b in _as_bounds(bounds)]
         if default_limits:
             whole_run = {name for name, b in out if b.during is None}
             for name in ("e2e_errors", "log_line_errors"):
                 if name not in whole_run:
                     out.append((name, Bound(max=0)))
+            if "aeb_activations" not in whole_run:
+                # no false activation of collision mitigation (issue #17); a log of an ECU
+                # without it (no ADAS_Diag page 8: an older recording) has nothing to say
+                out.append(("aeb_activations", Bound(max=0, allow_missing=True)))
             if realtime and not {"deadline_misses", "deadline_misses_ecu"} & whole_run:
                 # the ECU's own misses; those inside a stall of the whole machine, which the
                 # bench's platform witness saw too, are reported (deadline_misses_platform)

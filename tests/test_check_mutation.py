@@ -510,6 +510,8 @@ PERTURBATIONS = {
                           {"ADAS_Status": _at({350}, ControllerState=3)}, ()),
     "tactical_sequence": ("one ADAS_Status frame with LANE_KEEP while following",
                           {"ADAS_Status": _at({100}, TacticalState=0)}, ()),
+    "aeb_activations": ("one ADAS_Diag frame turned into page 8 with AebActivations=1",
+                        {"ADAS_Diag": _at({700}, DiagPage=8, AebActivations=1)}, ()),
 }  # fmt: skip
 
 

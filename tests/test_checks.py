@@ -127,7 +127,7 @@ def test_a_kpi_takes_one_bound_or_a_list_of_windowed_ones():
     ]
     names = [n for n, _ in c.kpi_bounds(realtime=True)]
     assert names == ["min_ttc_s", "max_speed_mps", "ax_min_mps2", "ax_min_mps2", "ax_min_mps2",
-                     "e2e_errors", "log_line_errors", "deadline_misses_ecu"]  # fmt: skip
+                     "e2e_errors", "log_line_errors", "aeb_activations", "deadline_misses_ecu"]  # fmt: skip
 
 
 def test_a_scenario_bound_replaces_a_default():

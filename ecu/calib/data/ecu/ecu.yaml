@@ -122,7 +122,8 @@ collision_mitigation:             # FCW + AEB (ecu/safety/collision_mitigation.p
   jerk_mps3: 100.0                # request onset (the actuator's build-up is slower: 150-200 ms)
   release_jerk_mps3: 10.0         # ramp-out after the threat (no step back to the ACC)
   release_closing_speed_mps: 0.5  # threat gone: no longer closing in...
-  release_decel_mps2: 2.0         # ...and the ACC's authority (-2.9 m/s^2) suffices
+  release_decel_mps2: 1.0         # ...and what remains needs <= 1 m/s^2 (a third of the
+                                  # ACC's -2.9 m/s^2): not while a lead still brakes hard
   release_confirm_s: 0.1
   standstill_speed_mps: 0.3
   hold_decel_mps2: 3.0            # hold at standstill (1800 kg x 0.36 m x 3 = 1944 N m)
