@@ -39,7 +39,7 @@ from dbc.codec import CanDatabase, FramePacker, FrameParser, e2e_crc
 from ecu.calib.ecu_config import load_ecu_config
 from ecu.calib.road import load_road
 from ecu.calib.vehicle import load_vehicle
-from ecu.core import EcuCore
+from ecu.core import DIAG_PAGES, EcuCore
 from ecu.runtime.app import EcuApp, RunMode
 from ecu.runtime.config import resolve_config
 from ecu.safety.monitor import OutputMonitor
@@ -393,7 +393,9 @@ def implausible_runs(draw) -> tuple[bool, list[list[Frame]]]:
     cycle, either once the ECU is engaged (5 to 9 cycles) or from start-up."""
     engaged = draw(st.booleans())
     warm = WARM_ENGAGED if engaged else 0
-    n = draw(st.integers(5, 9)) if engaged else START_CYCLES
+    # at least up to the first ADAS_Diag page 6 (RxImplausible) of the run
+    page6 = next(i for i in range(len(DIAG_PAGES)) if DIAG_PAGES[(warm + i) % len(DIAG_PAGES)] == 6)
+    n = draw(st.integers(max(5, page6 + 1), 9)) if engaged else START_CYCLES
     cycles = []
     for k in range(warm, warm + n):
         frames = [Frame(name, v) for name, v in nominal(k).items() if name != "LOC_Pose"]
@@ -514,4 +516,6 @@ def test_a_raising_stage_is_contained_counted_and_reported(guarded, monkeypatch)
         assert FaultCode(int(statuses[0]["FaultCode"])) == FaultCode.INTERNAL_ERROR
         assert int(steer[0]["SteerReqEnable"]) == 0
     page6 = [d for d in out.diag if int(d["DiagPage"]) == 6]
-    assert [d["CycleExceptions"] for d in page6] == [7, 14]  # sent in cycles 6 and 13
+    # page 6 is sent once per rotation (cycles 6 and 14 of 8 pages): the count of that cycle
+    sent = [k + 1 for k in range(15) if DIAG_PAGES[k % len(DIAG_PAGES)] == 6]
+    assert [d["CycleExceptions"] for d in page6] == sent
