@@ -78,6 +78,8 @@ DIAG_PAGES = (0, 1, 2, 3, 4, 5, 6, 8)
 """The ``ADAS_Diag`` pages in their rotation order (page 8: collision mitigation, #17)."""
 RADAR_SENSOR_ID = 0
 """The front radar's sensor id in the tracker (``tracking.sensors``)."""
+BLIND_ID_BASE = 1000
+"""Object ids of blind-zone tracks for the tactical layer (apart from the radar's 1..255)."""
 STEER_REQUEST_MAX_RAD = math.radians(500.0)
 """``ADAS_SteerCmd.SteerWheelAngleReq``'s DBC range (a held angle sent in a fault cycle)."""
 CYCLE_STAGES = ("rx", "tactical", "planning", "control", "tx")
@@ -741,21 +743,29 @@ class EcuCore:
 
     # ------------------------------------------------------------------ objects, AEB
     def _track_objects(self, c: _Cycle) -> list[RoadObject]:
-        """Radar objects -> tracks (coasting over dropouts and the minimum range) -> the
-        tactical layer's objects."""
+        """Radar objects -> tracks (coasting over dropouts and the minimum range; collision
+        mitigation uses them). The tactical layer and the planner get the radar's objects
+        plus the tracks coasting in the blind zone ahead (a close object never vanishes).
+        (Feeding them every track made paper T4's lane change stop behind the car: not yet
+        understood, see the #17 report.)"""
         assert c.st is not None and c.pose is not None
         s, L, _ = c.pose
         new_scan = c.radar_scan is None or c.radar_scan != self._last_scan
         self._last_scan = c.radar_scan
+        seen = self.road_objects(c.st, s, c.tracks)
         dets = [
             Detection(RADAR_SENSOR_ID, o.track_id, o.station_m, o.offset_m, o.speed_mps)
-            for o in self.road_objects(c.st, s, c.tracks)
+            for o in seen
         ]
         self.tracks = self.tracker.step(c.now_s, self._host_pose(c), dets, new_scan=new_scan)
-        return [
-            RoadObject(t.track_id, t.station_m, t.offset_m, t.speed_mps, t.length_m)
+        ids = {o.track_id for o in seen}
+        blind = [
+            RoadObject(BLIND_ID_BASE + t.track_id % 256, t.station_m, t.offset_m, t.speed_mps,
+                       t.length_m)
             for t in self.tracks
-        ]
+            if t.in_blind_zone
+        ]  # fmt: skip
+        return seen + [o for o in blind if o.track_id not in ids]
 
     def _host_pose(self, c: _Cycle) -> HostPose:
         assert c.st is not None and c.pose is not None

@@ -246,13 +246,13 @@ def test_a_plan_adopted_within_100ms_of_the_last_report_is_not_sent():
 
 
 def test_a_lead_below_the_radar_minimum_range_is_still_followed():
-    """Issue #17: the lead closes in at 0.5 m/s to 0.52 m and then drops below the radar's
+    """Issue #17: the lead closes in at 0.5 m/s to 0.505 m and then drops below the radar's
     0.5 m minimum range (the radar reports nothing): its track coasts in the blind zone, so
     the tactical layer stays in FOLLOW with a lead and its gap, and the ACC is not reset."""
     core = make_core()
     outs = []
     for k in range(40):
-        rng = 0.52 + 0.5 * PERIOD_S * (39 - k)
+        rng = 0.505 + 0.5 * PERIOD_S * (39 - k)
         seen = (RadarTrack(track_id=7, range_m=rng, lateral_offset_m=0.0, rel_speed_mps=-0.5),)
         outs += drive(core, k, 1, tracks=seen)
     outs += drive(core, 40, 150)

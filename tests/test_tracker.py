@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from ecu.calib.ecu_config import load_ecu_config
@@ -184,6 +184,7 @@ def test_deceleration_estimate_of_a_braking_lead():
     lat=st.floats(-6.0, 6.0),
 )
 def test_a_steadily_seen_object_gives_one_track_near_the_truth(gap, v_obj, v_host, lat):
+    assume(gap - (v_host - v_obj) * 0.5 > 1.0)  # no collision in the half second
     s0 = BUMPER + gap + 0.5 * LEN
     hist = run(lambda t: [(9, s0 + v_obj * t, lat, v_obj)], v_host, 0.5)
     for t, _, tracks, seen in hist:

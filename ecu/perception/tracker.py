@@ -15,7 +15,8 @@ issue) feed the same tracks. Each cycle :meth:`ObjectTracker.step`:
 4. coasts unassociated tracks: up to ``coast_max_s`` when the object should have been seen
    (a dropout), without limit while the object is in the sensors' blind zone just ahead of
    the host (closer than the radar's minimum range, or outside its field of view at close
-   range) - a close object never vanishes. While unseen in that zone the object is assumed
+   range) and was last seen within the zone's depth - a close object never vanishes, a far
+   one is not predicted into it. While unseen in that zone the object is assumed
    not to move away from the host (its predicted speed is at most the host's), and it cannot
    be predicted into the host (its rear stays at or ahead of the host's front bumper).
 
@@ -90,6 +91,9 @@ class _State:
     t_born: float
     hits: int
     confirmed: bool
+    seen_gap_m: float = float("inf")
+    """Gap to the host at the last detection: only a track seen entering the blind zone
+    (within ``blind_zone_gap_m``) coasts there without limit."""
     blind: bool = False
     sensors: set[int] = field(default_factory=set)
 
@@ -179,11 +183,15 @@ class ObjectTracker:
         for tr in self._tracks:
             self._predict(tr, dt, host)
         if new_scan:
-            self._associate(now_s, detections)
+            self._associate(now_s, detections, host)
         kept = []
         for tr in self._tracks:
             unseen = now_s - tr.t_update
-            tr.blind = unseen > 0.0 and self._in_blind_zone(tr.s, tr.L, host)
+            tr.blind = (
+                unseen > 0.0
+                and tr.seen_gap_m <= p.blind_zone_gap_m
+                and self._in_blind_zone(tr.s, tr.L, host)
+            )
             if tr.blind and tr.confirmed:
                 kept.append(tr)
             elif unseen <= (p.coast_max_s if tr.confirmed else p.tentative_coast_max_s) + 1e-9:
@@ -191,7 +199,7 @@ class ObjectTracker:
         self._tracks = kept
         return [self._report(tr, now_s) for tr in self._tracks if tr.confirmed]
 
-    def _associate(self, now_s: float, detections: list[Detection]) -> None:
+    def _associate(self, now_s: float, detections: list[Detection], host: HostPose) -> None:
         p = self.p
         pairs = []
         for i, tr in enumerate(self._tracks):
@@ -210,6 +218,7 @@ class ObjectTracker:
             used_t.add(i)
             used_d.add(j)
             self._update(self._tracks[i], detections[j], now_s)
+            self._tracks[i].seen_gap_m = self.gap_m(detections[j].station_m, host)
         for j, d in enumerate(detections):
             if j not in used_d:
                 self._tracks.append(
@@ -217,6 +226,7 @@ class ObjectTracker:
                         track_id=self._new_id(), s=d.station_m, L=d.offset_m, v=d.speed_mps,
                         a=0.0, vl=0.0, t_update=now_s, t_born=now_s, hits=1,
                         confirmed=p.confirm_hits <= 1, sensors={d.sensor_id},
+                        seen_gap_m=self.gap_m(d.station_m, host),
                     )
                 )  # fmt: skip
 
