@@ -12,6 +12,7 @@ from dataclasses import replace
 import pytest
 
 from dbc.codec import CanDatabase
+from dbc.enums import TacticalState
 from ecu.calib.ecu_config import load_ecu_config
 from ecu.calib.road import load_road
 from ecu.calib.vehicle import load_vehicle
@@ -98,7 +99,7 @@ def test_engages_and_drives_in_lane():
     assert any(e.name == "controller_state" and e.fields["state"] == "ACTIVE" for e in events)
     reports = [o.plan_points for o in outs if o.plan_points]
     assert reports and all(len(p) == 8 for p in reports)
-    assert [o.diag_page for o in outs[:10]] == [0, 1, 2, 3, 4, 5, 6, 7, 12, 0]
+    assert [o.diag_page for o in outs[:11]] == [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 0]
 
 
 @pytest.mark.parametrize(
@@ -242,3 +243,23 @@ def test_a_plan_adopted_within_100ms_of_the_last_report_is_not_sent():
     core.stats.plans_adopted = 257
     core._plan_report_due = True
     assert core.plan_points(now + 0.3)[0].seq == 0  # wraps 255 -> 0
+
+
+def test_a_lead_below_the_radar_minimum_range_is_still_followed():
+    """Issue #17: the lead closes in at 0.5 m/s to 0.505 m and then drops below the radar's
+    0.5 m minimum range (the radar reports nothing): its track coasts in the blind zone, so
+    the tactical layer stays in FOLLOW with a lead and its gap, and the ACC is not reset."""
+    core = make_core()
+    outs = []
+    for k in range(40):
+        rng = 0.505 + 0.5 * PERIOD_S * (39 - k)
+        seen = (RadarTrack(track_id=7, range_m=rng, lateral_offset_m=0.0, rel_speed_mps=-0.5),)
+        outs += drive(core, k, 1, tracks=seen)
+    outs += drive(core, 40, 150)
+    assert outs[39].status.tactical_state == int(TacticalState.FOLLOW)
+    for o in outs[40:]:
+        assert o.status.tactical_state == int(TacticalState.FOLLOW)
+        assert o.plan is not None and o.plan.lead_gap_m is not None
+        assert o.plan.lead_gap_m < 1.0
+    assert core._acc_out is not None
+    assert outs[-1].counters.track_count == 1

@@ -96,6 +96,21 @@ class MonitoredCommand:
 
 
 @dataclass(frozen=True)
+class BrakeOverride:
+    """A braking request of collision mitigation (AEB) that has authority over the trajectory
+    controller's torque: the monitor commands ``wheel_torque_nm`` (``exclusive``: while AEB
+    brakes or holds) or ``min(controller torque, wheel_torque_nm)`` (its ramp-out, handing
+    back), with the torque floor lowered to ``torque_min_nm`` (the brakes' reach) and the
+    stated brake rate ``rate_down_nmps`` instead of its comfort rate (which would hold full
+    braking back)."""
+
+    wheel_torque_nm: float
+    torque_min_nm: float
+    rate_down_nmps: float
+    exclusive: bool = True
+
+
+@dataclass(frozen=True)
 class LocalPath:
     """The planned path in the vehicle frame of eq. 34 and the vehicle's place on it."""
 
@@ -244,9 +259,10 @@ class OutputMonitor:
         return self.prev_steer, self.hold_torque_nm, CommandSource.HOLD, 0
 
     def limit(
-        self, steer: float, torque: float, speed_mps: float
+        self, steer: float, torque: float, speed_mps: float, brake: BrakeOverride | None = None
     ) -> tuple[float, float, LimitFlag]:
-        """Clamp a finite command to the limits (module docstring)."""
+        """Clamp a finite command to the limits (module docstring); ``brake``: an AEB request
+        with authority over the torque (:class:`BrakeOverride`)."""
         flags = LimitFlag.NONE
         lim = self.lim
         speed, implausible = lim.envelope_speed(speed_mps)
@@ -280,10 +296,17 @@ class OutputMonitor:
             s = min(max(s, lo), hi)
         s = min(max(s, -self.steer_max), self.steer_max)
         tmin, tmax = self.lim.wheel_torque_min_nm, self.lim.wheel_torque_max_nm
+        down = self.torque_down
+        if brake is not None and math.isfinite(brake.wheel_torque_nm):
+            tmin = min(tmin, brake.torque_min_nm)
+            down = max(down, brake.rate_down_nmps * self.ts)
+            # the AEB's authority (handing back: the controller's own torque if it brakes more)
+            own = min(max(torque, self.lim.wheel_torque_min_nm), brake.wheel_torque_nm)
+            torque = brake.wheel_torque_nm if brake.exclusive else own
         t = min(max(torque, tmin), tmax)
         if t != torque:
             flags |= LimitFlag.TORQUE
-        lo_t, hi_t = self.prev_torque - self.torque_down, self.prev_torque + self.torque_up
+        lo_t, hi_t = self.prev_torque - down, self.prev_torque + self.torque_up
         if t < lo_t or t > hi_t:
             flags |= LimitFlag.TORQUE_RATE
             t = min(max(t, lo_t), hi_t)
@@ -296,6 +319,7 @@ class OutputMonitor:
         accepted: bool,
         speed_mps: float,
         fallback: Callable[[], tuple[float, float]],
+        brake: BrakeOverride | None = None,
     ) -> MonitoredCommand:
         """Choose the source, clamp, remember the command as the previous one.
 
@@ -307,6 +331,6 @@ class OutputMonitor:
         if not (math.isfinite(steer) and math.isfinite(torque)):
             # a stored or fallback command can only be non-finite by a bug upstream
             steer, torque, source = self.prev_steer, self.hold_torque_nm, CommandSource.HOLD
-        s, t, flags = self.limit(steer, torque, speed_mps)
+        s, t, flags = self.limit(steer, torque, speed_mps, brake)
         self.prev_steer, self.prev_torque = s, t
         return MonitoredCommand(s, t, source, flags, age)
