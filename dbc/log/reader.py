@@ -517,6 +517,8 @@ class LogReader:
         from dbc.log.block import LineParser
 
         read = getattr(self._fh, "read1", self._fh.read)  # whatever is there: pipes stay live
+        if self.compression:  # a decompressor's read1 gives a few kB: gather whole chunks
+            read = _gathering(read)
         limit = self.max_line_bytes
         shown = min(80, limit)  # bytes of an overlong line quoted in its error
         parser = LineParser(_parse, limit)
@@ -621,6 +623,33 @@ class LogReader:
                 raise self._no_frames(held, line_no)
         finally:
             self.lines, self.bytes_read, self.frames = line_no, nbytes, frames
+
+
+def _gathering(read1: Callable[[int], bytes]) -> Callable[[int], bytes]:
+    """``read(n)`` of up to ``n`` bytes from several ``read1`` calls; a stream error after
+    some bytes is raised by the next call, so the bytes before the damage are kept."""
+    failed: list[BaseException] = []
+
+    def read(n: int) -> bytes:
+        if failed:
+            raise failed.pop()
+        parts: list[bytes] = []
+        got = 0
+        while got < n:
+            try:
+                b = read1(n - got)
+            except _STREAM_ERRORS as exc:
+                if not parts:
+                    raise
+                failed.append(exc)
+                break
+            if not b:
+                break
+            parts.append(b)
+            got += len(b)
+        return b"".join(parts)
+
+    return read
 
 
 def _seekable(fh: BinaryIO) -> bool:
