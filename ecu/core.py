@@ -612,7 +612,9 @@ class EcuCore:
         st = self.stats
         st.mpc_iterations = out.qp_iterations
         st.mpc_iterations_window_max = max(st.mpc_iterations_window_max, out.qp_iterations)
-        if out.qp_status == QpStatus.MAX_ITER_REACHED:
+        # OSQP reports an exhausted budget as MAX_ITER_REACHED or, when its residuals are
+        # within 10x the tolerance, SOLVED_INACCURATE: both mean the budget ran out
+        if out.qp_status in (QpStatus.MAX_ITER_REACHED, QpStatus.SOLVED_INACCURATE):
             st.mpc_budget_exhausted += 1
 
     # ------------------------------------------------------------------ outputs

@@ -42,7 +42,8 @@ class MpcSolution:
 
     @property
     def ok(self) -> bool:
-        return self.qp.ok
+        """A solution to apply: solved, or an accepted iterate of an exhausted budget."""
+        return self.qp.usable
 
 
 class TrajectoryController(Protocol):

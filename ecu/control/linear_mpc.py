@@ -103,7 +103,7 @@ class Linear2DofMpc:
         u = float(state[S.U])
         torque = self.speed_loop.torque(u, float(reference.speed_mps[0]))
         inputs = np.column_stack((steer[:, 0], np.full(self.control_horizon, torque)))
-        if not info.ok:
+        if not info.usable:
             return MpcSolution(inputs, np.full((npred, 2), np.nan), info, npred)
         y_pred = free[:, 3] + sens @ self.qp.expand(steer)[:, 0]
         outputs = np.column_stack((y_pred, np.full(npred, u)))

@@ -163,7 +163,7 @@ class LtvMpc:
         )
         u_blocks, info = self.qp.solve(sens, affine, ref, input_prev, limits=limits)
         self._age += 1
-        if not info.ok:
+        if not info.usable:
             return MpcSolution(
                 inputs=u_blocks,
                 predicted_outputs=np.full((npred, ny), np.nan),

@@ -66,8 +66,9 @@ osqp:
   # Iteration budget (issue #16; deterministic, as the ACC's below): with the MPC's bounds
   # equal to the monitor's (ecu/calib/limits.py) the ISO 3888-1 course at 80 km/h, default
   # calibration, took p50 10 / p99 300 / max 315 iterations per 8-cycle window (ADAS_Diag
-  # page 7; 2560 of 4000 when the monitor clipped). At the budget the iterate is rejected
-  # (accept_max_iter_residual below) and the monitor sends the shifted previous solution.
+  # page 7; 2560 of 4000 when the monitor clipped). At the budget the iterate is used only
+  # if it is nearly feasible (accept_max_iter_residual below; it is then projected exactly
+  # onto the bounds), else the monitor sends the shifted previous solution.
   max_iter: 400
   rho: 0.1
   sigma: 1.0e-6
@@ -78,7 +79,13 @@ osqp:
   check_termination: 5
   check_dualgap: false
   polishing: false
-  accept_max_iter_residual: 0.0   # at max_iter the QP counts as failed (0 = never accepted)
+  # At max_iter the iterate is accepted when its primal residual is at most this (the QP's
+  # scaled units, INPUT_SCALE: 1 rad of steering wheel, 1000 N m), i.e. 0.06 deg / 1 N m of
+  # constraint violation before the exact projection, inside the Clarabel agreement of issue
+  # #16 (0.1 deg / 5 N m). Measured: the process's first solve (cold, 0.5 m off the plan at
+  # 20 m/s) needs 530 iterations; its iterate at 400 (residual 4.3e-4) projects onto the
+  # converged first input exactly (tests/test_ecu_app.py latency test).
+  accept_max_iter_residual: 1.0e-3
 
 reference:
   march_speed_floor_mps: 0.1      # marching along the plan in time never stalls
