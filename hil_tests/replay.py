@@ -60,13 +60,20 @@ def record(seconds: float) -> Path:
         # the documented SecOC test key (docs/secoc.md), so that the replay can verify the
         # reference's SIM_Sync frames and sign its commands as the recording did
         env = {**os.environ, KEY_ENV: str(_test_key_file(out))}
-        subprocess.run(
+        proc = subprocess.run(
             [str(BIN / "hil"), "run", SCENARIO, "--out", str(out / "run"), "--quiet",
              "--no-figures"],
             check=False, cwd=REPO, timeout=1200, env=env,
         )  # fmt: skip
         out = out / "run"
-        lines = (out / "candump.log").read_text().splitlines()
+        log = out / "candump.log"
+        # exit 1 is a run with (declared) failed checks; anything else did not run through
+        if proc.returncode not in (0, 1) or not log.exists():
+            raise RuntimeError(f"hil run {SCENARIO} failed (exit {proc.returncode}): not recorded")
+        lines = log.read_text().splitlines()
+        own = {f" {i:03X}#" for i in ecu_ids(CanDatabase())}
+        if not any(any(k in ln for k in own) for ln in lines):
+            raise RuntimeError(f"hil run {SCENARIO}: the log has no ECU frame: not recorded")
     sync = f" {CanDatabase().specs['SIM_Sync'].frame_id:03X}#"
     last_step = round(seconds / 0.02)
     kept = []
