@@ -269,7 +269,9 @@ class LineParser:
         ok &= ((dd != 255) | ~d_valid).all(axis=1)
         # interface names (at most 16 bytes here): validated once each
         mat = a[np.minimum((st + 20)[:, None] + cols16, size - 1)]
-        mat = np.where(cols16 < il[:, None], mat, 0).astype(np.uint8)
+        in_name = cols16 < il[:, None]
+        ok &= ~((mat == 0) & in_name).any(axis=1)  # a NUL inside the name (the key's padding)
+        mat = np.where(in_name, mat, 0).astype(np.uint8)
         keys = np.ascontiguousarray(mat).view("V16").ravel()
         uniq, inv = np.unique(keys, return_inverse=True)
         codes = np.array(
