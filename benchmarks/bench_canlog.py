@@ -214,6 +214,7 @@ def main(argv: list[str] | None = None) -> int:
             "log": str(log),
             "log_mb": log.stat().st_size / 1e6,
             "log_note": note,
+            "lines": sum(1 for _ in log.open("rb")),
             "runs": ns.runs,
             "baseline": ns.baseline,
             "note": ns.note,
