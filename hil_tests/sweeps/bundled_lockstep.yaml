@@ -17,6 +17,7 @@ parameters:
         - fault_delay_localisation
         - fault_drop_imu
         - fault_duplicate_wheel_speeds
+        - fault_forged_sync
         - fault_infeasible_qp
         - fault_loc_off_map
         - fault_nan_wheel_speed
@@ -24,6 +25,7 @@ parameters:
         - fault_reorder_imu
         - fault_silence_radar
         - fault_silence_steering_sensor
+        - fault_spoof_enabled_commands
         - fault_spoof_steer_command
         - fault_wrong_dlc_brake
         - overtake_aborted
