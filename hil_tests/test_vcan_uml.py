@@ -12,6 +12,7 @@ Skipped, with the runner's reason, where user-mode-linux or ptrace is unavailabl
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from collections import defaultdict
@@ -61,7 +62,11 @@ def test_t4_over_socketcan_vcan0_recorded_by_candump(uml_available):
         str(BIN / "hil"), "run", "t4_overtake_straight", "--bus", "socketcan:vcan0",
         "--logger", "candump", "--out", str(out), "--no-figures", "--quiet",
     ]  # fmt: skip
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=1500, cwd=REPO)
+    # no host key file inside UML (the test session's CAO_SECOC_KEY_FILE lies under the host's
+    # /tmp): hil run writes the run's own key into its output folder, in the repository
+    env = {k: v for k, v in os.environ.items() if k != "CAO_SECOC_KEY_FILE"}
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=1500, cwd=REPO, env=env)
+    assert (out / "report.json").exists(), (res.stdout + res.stderr)[-3000:]
     report = json.loads((out / "report.json").read_text())
     # T4's verdict as on the embedded bus: passes, or fails only its declared known failures
     assert "Traceback" not in res.stdout + res.stderr, res.stderr[-3000:]
