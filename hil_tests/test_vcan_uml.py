@@ -93,6 +93,7 @@ def test_t4_over_socketcan_vcan0_recorded_by_candump(uml_available):
     ref = subprocess.run(
         [str(BIN / "hil"), "run", "t4_overtake_straight", "--lockstep", "--out", str(embedded),
          "--no-figures", "--quiet"], capture_output=True, text=True, timeout=900, cwd=REPO,
+        env={**os.environ, "CAO_SECOC_KEY_FILE": str(out / "secoc.key")},  # the same MACs
     )  # fmt: skip
     assert "Traceback" not in ref.stdout + ref.stderr, ref.stderr[-3000:]
     want, got = payloads_by_id(embedded / "candump.log"), payloads_by_id(log)
