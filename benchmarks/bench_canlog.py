@@ -39,22 +39,15 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_stats import cpu_model  # noqa: E402
+
 CASES: dict[str, list[str]] = {
     "decode": ["decode"],
     "decode --csv": ["decode", "--csv"],
     "stats": ["stats"],
     "e2e": ["e2e"],
 }
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "?"
 
 
 def prefix(src: Path, nbytes: int, dst: Path) -> Path:

@@ -13,7 +13,9 @@ the benchmarks directory on ``sys.path``: ``from bench_stats import percentile``
 from __future__ import annotations
 
 import math
+import platform
 from collections.abc import Iterable
+from pathlib import Path
 
 import numpy as np
 
@@ -34,3 +36,14 @@ def percentile(values: Iterable[float] | np.ndarray, p: float) -> float:
 def median(values: Iterable[float] | np.ndarray) -> float:
     """The 50th percentile."""
     return percentile(values, 50.0)
+
+
+def cpu_model() -> str:
+    """The CPU model the benchmarks ran on (``/proc/cpuinfo``), recorded with every report."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"

@@ -54,7 +54,7 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_stats import median, percentile  # noqa: E402
+from bench_stats import cpu_model, median, percentile  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 BENCH = REPO / "benchmarks"
@@ -140,16 +140,6 @@ def summary(values: Any, scale: float = 1.0) -> dict[str, float]:
 
 
 # ------------------------------------------------------------------------------ the machine
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
 def _memory_gib() -> float | None:
     try:
         for line in Path("/proc/meminfo").read_text().splitlines():
@@ -181,7 +171,7 @@ def machine() -> dict[str, Any]:
     """What the figures were measured on (read from the OS; no network)."""
     status = _git("status", "--porcelain", "--untracked-files=no")
     return {
-        "cpu_model": _cpu_model(),
+        "cpu_model": cpu_model(),
         "logical_cpus": os.cpu_count(),
         "usable_cpus": len(os.sched_getaffinity(0)),
         "memory_gib": _memory_gib(),
